@@ -1,1 +1,68 @@
-fn main() {}
+//! `bevgraph`: one front-camera image to a bird's-eye-view lane graph and objects.
+//!
+//! The only crate that parses arguments, reads the environment and installs the logger.
+//! Libraries return typed errors; here they get context and the process an exit code:
+//! 0 on success, 1 when the work failed (bad input, I/O), 2 for a bad command line.
+
+mod bench;
+mod eval_cmd;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// bevgraph: structured bird's-eye-view traffic scenes (lane graph + objects) from one
+/// front-camera image, after Can et al., ICCV 2021.
+#[derive(Debug, Parser)]
+#[command(name = "bevgraph", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+    /// More log output (-v: debug, -vv: trace). RUST_LOG overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Evaluate predicted scenes against ground truth (protocol stsu-v1 or openlane-v2).
+    #[command(after_help = eval_cmd::EXAMPLES)]
+    Eval(eval_cmd::EvalArgs),
+    /// Benchmarks of bevgraph's own components.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.verbose);
+    let result = match cli.command {
+        Command::Eval(args) => eval_cmd::run(&args),
+        Command::Bench(cmd) => bench::run(&cmd),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn init_logging(verbose: u8) {
+    use tracing_subscriber::filter::LevelFilter;
+    let level = match verbose {
+        0 => LevelFilter::WARN,
+        1 => LevelFilter::DEBUG,
+        _ => LevelFilter::TRACE,
+    };
+    let _ = tracing_subscriber::fmt()
+        .with_max_level(level)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .try_init();
+}

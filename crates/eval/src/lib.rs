@@ -1,1 +1,279 @@
-//! eval
+//! Evaluation of BEV lane graphs and objects by the paper's protocol.
+//!
+//! Protocol `stsu-v1` reproduces the metrics of the STSU reference code (Can et al., ICCV
+//! 2021) to the digit, quirks included (SPEC §5): point precision / recall of matched
+//! centerlines at ten distance thresholds (M-Pre, M-Rec, M-F), the detection ratio,
+//! connectivity precision / recall / IoU / F, per-class object IoU on the BEV grid and
+//! instance precision / recall. Protocol `openlane-v2` computes the OpenLane-V2 lane metrics
+//! DET_l and TOP_ll on the same scenes.
+//!
+//! Counts are accumulated over the whole dataset and divided once at the end; the raw counts
+//! stay in the [`Report`] so that curves can be redrawn.
+//!
+//! ```
+//! use eval::{evaluate, EvalOptions, Protocol};
+//! use scene::{Centerline, LaneGraph, Scene};
+//!
+//! let lane = |x: f64| Centerline { points: vec![[x, 5.0], [x, 20.0], [x, 40.0]], score: Some(0.9) };
+//! let gt = Scene {
+//!     token: "t0".into(),
+//!     lanes: LaneGraph { lanes: vec![lane(-2.0), lane(2.0)], edges: vec![], association: None },
+//!     objects: vec![],
+//!     visibility: None,
+//! };
+//! let pred = gt.clone();
+//! let report = evaluate(&[gt], &[pred], &[], &Protocol::stsu_v1(), &EvalOptions::default()).unwrap();
+//! let lanes = report.lanes.as_ref().unwrap();
+//! assert!((lanes.m_f - 0.9995).abs() < 1e-3); // perfect, up to the reference's epsilons
+//! ```
+
+pub mod bench;
+pub mod input;
+pub mod lanes;
+pub mod numpy;
+pub mod objects;
+pub mod openlane;
+pub mod protocol;
+pub mod report;
+
+use geom::{Mask, Roi};
+use scene::Scene;
+
+pub use lanes::{ConnectivityMetrics, LaneMetrics};
+pub use objects::ObjectMetrics;
+pub use protocol::{Family, Protocol};
+pub use report::Report;
+
+/// Why an evaluation could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// The prediction file names a token twice.
+    #[error("predictions: token {token:?} appears more than once")]
+    DuplicatePrediction {
+        /// The token.
+        token: String,
+    },
+    /// A prediction for a sample the ground truth does not have.
+    #[error("predictions: scene {index} has token {token:?}, which is not in the ground truth")]
+    UnknownToken {
+        /// The token.
+        token: String,
+        /// Position of the scene in the prediction file (0-based).
+        index: usize,
+    },
+    /// GT samples without a prediction.
+    #[error(
+        "predictions: {count} ground-truth sample(s) have no prediction (first: token {first:?}); pass --allow-missing to count them as empty predictions"
+    )]
+    MissingPredictions {
+        /// How many.
+        count: usize,
+        /// The first missing token.
+        first: String,
+    },
+    /// Predicted and GT curves of one sample have different numbers of control points.
+    #[error(
+        "sample {token:?}: the predicted centerlines have {pred} control points but the ground truth has {gt}; the metrics compare control points one to one"
+    )]
+    ControlPointCount {
+        /// The sample.
+        token: String,
+        /// GT control points per curve.
+        gt: usize,
+        /// Predicted control points per curve.
+        pred: usize,
+    },
+    /// The OpenLane-V2 metrics rejected their input.
+    #[error("openlane-v2: {0}")]
+    OpenLane(String),
+    /// The visibility masks do not line up with the GT scenes.
+    #[error("{0}")]
+    Visibility(String),
+}
+
+/// Options of one evaluation run (not part of the protocol).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EvalOptions {
+    /// Count GT samples without a prediction as empty predictions instead of failing.
+    pub allow_missing: bool,
+    /// Threads to use (0: all available cores).
+    pub threads: usize,
+}
+
+/// Evaluates predictions against ground truth, paired by token.
+///
+/// `visibility` is empty (every cell counts) or holds one optional mask per GT scene.
+pub fn evaluate(
+    gt: &[Scene],
+    pred: &[Scene],
+    visibility: &[Option<Mask>],
+    protocol: &Protocol,
+    opts: &EvalOptions,
+) -> Result<Report, EvalError> {
+    if !visibility.is_empty() && visibility.len() != gt.len() {
+        return Err(EvalError::Visibility(format!(
+            "{} visibility masks for {} ground-truth samples",
+            visibility.len(),
+            gt.len()
+        )));
+    }
+    let pairs = input::pair_by_token(gt, pred, opts.allow_missing)?;
+    let roi = Roi::default();
+    let missing = pairs.iter().filter(|p| p.is_none()).count();
+    let mut report = match protocol.family {
+        Family::Stsu => evaluate_stsu(&roi, gt, pred, &pairs, visibility, protocol, opts)?,
+        Family::Openlane => evaluate_openlane(gt, pred, &pairs, protocol)?,
+    };
+    report.missing_predictions = missing as u64;
+    Ok(report)
+}
+
+fn threads(opts: &EvalOptions, work: usize) -> usize {
+    let n = if opts.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        opts.threads
+    };
+    n.clamp(1, work.max(1))
+}
+
+struct Partial {
+    lanes: lanes::LaneAccumulator,
+    objects: Option<objects::ObjectAccumulator>,
+}
+
+fn evaluate_stsu(
+    roi: &Roi,
+    gt: &[Scene],
+    pred: &[Scene],
+    pairs: &[Option<usize>],
+    visibility: &[Option<Mask>],
+    protocol: &Protocol,
+    opts: &EvalOptions,
+) -> Result<Report, EvalError> {
+    let lane_cfg = &protocol.lanes;
+    let obj_cfg = protocol.objects.as_ref();
+    let n = gt.len();
+    let n_threads = threads(opts, n);
+    let chunk = n.div_ceil(n_threads).max(1);
+    let run = |range: std::ops::Range<usize>| -> Result<Partial, EvalError> {
+        let mut part = Partial {
+            lanes: lanes::LaneAccumulator::new(lane_cfg),
+            objects: obj_cfg.map(objects::ObjectAccumulator::new),
+        };
+        for i in range {
+            let p = pairs[i].map(|j| &pred[j]);
+            let sample = input::lane_sample(roi, lane_cfg, &gt[i], p)?;
+            // A skipped sample is counted as such; the reference code skips its objects too.
+            let skip = part.lanes.skips(&sample);
+            part.lanes.add(&sample);
+            if skip {
+                continue;
+            }
+            if let (Some(cfg), Some(acc)) = (obj_cfg, part.objects.as_mut()) {
+                let vis = visibility.get(i).cloned().flatten();
+                acc.add(&input::object_sample(roi, cfg, &gt[i], p, vis));
+            }
+        }
+        Ok(part)
+    };
+    let parts: Vec<Result<Partial, EvalError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..n_threads)
+            .map(|t| {
+                let range = (t * chunk).min(n)..((t + 1) * chunk).min(n);
+                s.spawn(move || run(range))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
+    let mut total = Partial {
+        lanes: lanes::LaneAccumulator::new(lane_cfg),
+        objects: obj_cfg.map(objects::ObjectAccumulator::new),
+    };
+    for part in parts {
+        let part = part?;
+        total.lanes.merge(&part.lanes);
+        if let (Some(t), Some(p)) = (total.objects.as_mut(), part.objects.as_ref()) {
+            t.merge(p);
+        }
+    }
+    let (lane_metrics, connectivity) = total.lanes.finish();
+    Ok(Report {
+        protocol: protocol.name.clone(),
+        samples: total.lanes.samples(),
+        skipped_no_gt: total.lanes.skipped(),
+        missing_predictions: 0,
+        lanes: Some(lane_metrics),
+        connectivity: Some(connectivity),
+        objects: total.objects.as_ref().map(|o| o.finish()),
+        openlane: None,
+    })
+}
+
+fn evaluate_openlane(
+    gt: &[Scene],
+    pred: &[Scene],
+    pairs: &[Option<usize>],
+    protocol: &Protocol,
+) -> Result<Report, EvalError> {
+    let cfg = protocol.openlane.clone().unwrap_or_default();
+    struct Owned {
+        gt_lanes: Vec<Vec<[f64; 2]>>,
+        gt_incidence: Vec<bool>,
+        pred_lanes: Vec<Vec<[f64; 2]>>,
+        pred_scores: Vec<f64>,
+        pred_assoc: Vec<f64>,
+    }
+    let thr = protocol.lanes.score_threshold;
+    let owned: Vec<Owned> = gt
+        .iter()
+        .zip(pairs)
+        .map(|(g, p)| {
+            let p = p.map(|j| &pred[j]);
+            let mut o = Owned {
+                gt_lanes: g.lanes.lanes.iter().map(|c| c.points.clone()).collect(),
+                gt_incidence: g.lanes.incidence(),
+                pred_lanes: Vec::new(),
+                pred_scores: Vec::new(),
+                pred_assoc: Vec::new(),
+            };
+            if let Some(p) = p {
+                let kept: Vec<usize> = (0..p.lanes.lanes.len())
+                    .filter(|&i| p.lanes.lanes[i].score.unwrap_or(1.0) > thr || thr == 0.0)
+                    .collect();
+                let assoc = p.lanes.association_or_edges();
+                let n_all = p.lanes.lanes.len();
+                for &i in &kept {
+                    o.pred_lanes.push(p.lanes.lanes[i].points.clone());
+                    o.pred_scores.push(p.lanes.lanes[i].score.unwrap_or(1.0));
+                    for &j in &kept {
+                        o.pred_assoc.push(assoc[i * n_all + j]);
+                    }
+                }
+            }
+            o
+        })
+        .collect();
+    let samples = owned.iter().map(|o| openlane::OlSample {
+        gt_lanes: &o.gt_lanes,
+        gt_incidence: &o.gt_incidence,
+        pred_lanes: &o.pred_lanes,
+        pred_scores: &o.pred_scores,
+        pred_assoc: &o.pred_assoc,
+    });
+    let ol_report = openlane::try_evaluate_openlane(samples, &cfg)
+        .map_err(|e| EvalError::OpenLane(e.to_string()))?;
+    Ok(Report {
+        protocol: protocol.name.clone(),
+        samples: gt.len() as u64,
+        skipped_no_gt: 0,
+        missing_predictions: 0,
+        lanes: None,
+        connectivity: None,
+        objects: None,
+        openlane: Some(ol_report),
+    })
+}

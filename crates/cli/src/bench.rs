@@ -1,0 +1,141 @@
+//! `bevgraph bench`: throughput of bevgraph's own components on generated data.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use eval::bench::{PairSettings, generate_pairs};
+use eval::{EvalOptions, Protocol};
+
+/// Benchmarks.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Evaluation throughput (protocol stsu-v1) on generated scene pairs with 10-40 lanes each.
+    #[command(
+        after_help = "Example:\n  bevgraph bench eval --samples 10000 --write-pairs bench-out/pairs"
+    )]
+    Eval(BenchEvalArgs),
+}
+
+/// Arguments of `bevgraph bench eval`.
+#[derive(Debug, Args)]
+pub struct BenchEvalArgs {
+    /// Scene pairs to generate.
+    #[arg(long, default_value_t = 10_000)]
+    pub samples: usize,
+    /// Seed of the generator.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Timed repetitions (the best is reported).
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+    /// Also write the pairs as DIR/gt.jsonl and DIR/pred.jsonl (for a peer implementation)
+    /// and time reading them back.
+    #[arg(long, value_name = "DIR")]
+    pub write_pairs: Option<PathBuf>,
+    /// Score the lane graph only (no object metrics), to compare with a lanes-only peer run.
+    #[arg(long)]
+    pub no_objects: bool,
+    /// Also write the report as JSON.
+    #[arg(long, value_name = "OUT")]
+    pub json: Option<PathBuf>,
+}
+
+/// Runs a benchmark.
+pub fn run(cmd: &BenchCommand) -> Result<()> {
+    match cmd {
+        BenchCommand::Eval(a) => bench_eval(a),
+    }
+}
+
+fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
+    let mut protocol = Protocol::stsu_v1();
+    let classes = scene::ClassList::new(protocol.known_classes())?;
+    let what = if a.no_objects {
+        "lanes only"
+    } else {
+        "lanes + objects"
+    };
+    if a.no_objects {
+        protocol.objects = None;
+    }
+    let t0 = Instant::now();
+    let (gt, pred) = generate_pairs(a.seed, a.samples, &PairSettings::default());
+    let gen_s = t0.elapsed().as_secs_f64();
+    let lanes: usize = gt.iter().map(|s| s.lanes.lanes.len()).sum();
+    let pred_lanes: usize = pred.iter().map(|s| s.lanes.lanes.len()).sum();
+    println!(
+        "generated {} pairs in {gen_s:.2} s: {lanes} GT lanes, {pred_lanes} predicted lanes (seed {})",
+        a.samples, a.seed
+    );
+    let opts = EvalOptions {
+        allow_missing: false,
+        threads: a.threads,
+    };
+    let threads = if a.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        a.threads
+    };
+    let mut best = f64::INFINITY;
+    let mut report = None;
+    for _ in 0..a.repeat.max(1) {
+        let t = Instant::now();
+        let r = eval::evaluate(&gt, &pred, &[], &protocol, &opts)?;
+        best = best.min(t.elapsed().as_secs_f64());
+        report = Some(r);
+    }
+    println!(
+        "metric time (stsu-v1, {what}, {threads} threads): {best:.3} s for {} samples = {:.0} samples/s",
+        a.samples,
+        a.samples as f64 / best
+    );
+    if let Some(dir) = &a.write_pairs {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        let (g, p) = (dir.join("gt.jsonl"), dir.join("pred.jsonl"));
+        scene::write_scenes(&g, &gt)?;
+        scene::write_scenes(&p, &pred)?;
+        let t = Instant::now();
+        let gt2 = scene::read_scenes(
+            &g,
+            &scene::ReadOptions {
+                kind: scene::SceneKind::GroundTruth,
+                classes: &classes,
+            },
+        )?;
+        let pred2 = scene::read_scenes(
+            &p,
+            &scene::ReadOptions {
+                kind: scene::SceneKind::Prediction,
+                classes: &classes,
+            },
+        )?;
+        let read_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let r2 = eval::evaluate(&gt2.scenes, &pred2.scenes, &[], &protocol, &opts)?;
+        let eval_s = t.elapsed().as_secs_f64();
+        println!("wrote {} and {}", g.display(), p.display());
+        println!(
+            "from files: read {read_s:.3} s + metrics {eval_s:.3} s = {:.0} samples/s end to end",
+            a.samples as f64 / (read_s + eval_s)
+        );
+        if let Some(r) = &report {
+            // Written with 17 significant digits, read back: the same numbers.
+            if r2.lanes != r.lanes || r2.connectivity != r.connectivity {
+                anyhow::bail!("the report from the written files differs from the in-memory one");
+            }
+        }
+    }
+    if let (Some(out), Some(r)) = (&a.json, &report) {
+        scene::write_bytes_atomic(out, r.to_json_pretty().as_bytes())?;
+    }
+    if let Some(r) = &report {
+        print!("\n{r}");
+    }
+    Ok(())
+}

@@ -1,0 +1,166 @@
+//! `bevgraph eval`: score predicted scenes against ground truth.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use eval::protocol::{EmptyGt, Matching};
+use eval::{EvalOptions, Protocol};
+use geom::Mask;
+use scene::{ClassList, ReadOptions, Scene, SceneKind};
+
+pub const EXAMPLES: &str = "\
+Examples:
+  bevgraph eval --gt examples/eval/gt.jsonl --pred examples/eval/pred.jsonl
+  bevgraph eval --gt gt.jsonl --pred pred.jsonl --json metrics.json
+  bevgraph eval --gt gt.jsonl --pred pred.jsonl --protocol openlane-v2
+  bevgraph eval --gt gt.jsonl --pred pred.jsonl --match l1 --empty-gt count";
+
+/// Arguments of `bevgraph eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Ground-truth scenes: a JSON Lines file (one scene per line) or a JSON file.
+    #[arg(long, value_name = "FILE")]
+    pub gt: PathBuf,
+    /// Predicted scenes, paired with the ground truth by `token`.
+    #[arg(long, value_name = "FILE")]
+    pub pred: PathBuf,
+    /// Protocol: a built-in name (stsu-v1, openlane-v2) or the path of a protocol TOML file.
+    #[arg(long, default_value = "stsu-v1", value_name = "NAME|FILE")]
+    pub protocol: String,
+    /// Also write the metrics as JSON (fractions in [0, 1]).
+    #[arg(long, value_name = "OUT")]
+    pub json: Option<PathBuf>,
+    /// Count GT samples without a prediction as empty predictions instead of failing.
+    #[arg(long)]
+    pub allow_missing: bool,
+    /// Estimate-to-GT matching: the reference code's mean squared distance, or the paper
+    /// text's L1 on the coefficients. Overrides the protocol.
+    #[arg(long = "match", value_enum, value_name = "RULE")]
+    pub matching: Option<MatchArg>,
+    /// Samples with no GT centerline: skip them (the reference code) or count every estimate
+    /// as a false positive. Overrides the protocol.
+    #[arg(long, value_enum, value_name = "MODE")]
+    pub empty_gt: Option<EmptyGtArg>,
+    /// Worker threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Print nothing but errors (with --json).
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// `--match`.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum MatchArg {
+    /// Mean over control points of the squared distance (reference code, default).
+    MeanSquared,
+    /// Mean absolute coefficient difference (paper text).
+    L1,
+}
+
+/// `--empty-gt`.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum EmptyGtArg {
+    /// Leave the sample out (reference code, default).
+    Skip,
+    /// Every estimate is a false positive.
+    Count,
+}
+
+/// Reads both files with the protocol's class list, loads visibility masks, evaluates.
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let mut protocol = Protocol::resolve(&args.protocol)?;
+    if let Some(m) = args.matching {
+        protocol.lanes.matching = match m {
+            MatchArg::MeanSquared => Matching::MeanSquared,
+            MatchArg::L1 => Matching::L1,
+        };
+    }
+    if let Some(e) = args.empty_gt {
+        protocol.lanes.samples_without_gt = match e {
+            EmptyGtArg::Skip => EmptyGt::Skip,
+            EmptyGtArg::Count => EmptyGt::Count,
+        };
+    }
+    let known = protocol.known_classes();
+    let classes = if known.is_empty() {
+        ClassList::nuscenes_reference()
+    } else {
+        ClassList::new(known)?
+    };
+    let gt = read(&args.gt, SceneKind::GroundTruth, &classes)?;
+    let pred = read(&args.pred, SceneKind::Prediction, &classes)?;
+    if gt.is_empty() {
+        bail!("{}: no ground-truth scenes in the file", args.gt.display());
+    }
+    let visibility = load_visibility(&args.gt, &gt)?;
+    let opts = EvalOptions {
+        allow_missing: args.allow_missing,
+        threads: args.threads,
+    };
+    let report = eval::evaluate(&gt, &pred, &visibility, &protocol, &opts).with_context(|| {
+        format!(
+            "evaluating {} against {}",
+            args.pred.display(),
+            args.gt.display()
+        )
+    })?;
+    if !args.quiet {
+        print!("{report}");
+    }
+    if let Some(out) = &args.json {
+        let mut text = report.to_json_pretty();
+        text.push('\n');
+        scene::write_bytes_atomic(out, text.as_bytes())?;
+        if !args.quiet {
+            println!("\nmetrics written to {}", out.display());
+        }
+    }
+    Ok(())
+}
+
+fn read(path: &Path, kind: SceneKind, classes: &ClassList) -> Result<Vec<Scene>> {
+    let outcome = scene::read_scenes(path, &ReadOptions { kind, classes })?;
+    for w in &outcome.warnings {
+        tracing::warn!("{w}");
+        eprintln!("warning: {w}");
+    }
+    Ok(outcome.scenes)
+}
+
+/// One mask per GT scene when any scene names a visibility PNG (relative to the GT file).
+fn load_visibility(gt_path: &Path, gt: &[Scene]) -> Result<Vec<Option<Mask>>> {
+    if gt.iter().all(|s| s.visibility.is_none()) {
+        return Ok(Vec::new());
+    }
+    let roi = geom::Roi::default();
+    let base = gt_path.parent().unwrap_or(Path::new("."));
+    gt.iter()
+        .map(|s| match &s.visibility {
+            None => Ok(None),
+            Some(rel) => read_mask(&base.join(rel), roi.rows(), roi.cols()).map(Some),
+        })
+        .collect()
+}
+
+/// A visibility PNG: `rows` x `cols`, 8-bit grey (or anything convertible), nonzero = visible.
+pub fn read_mask(path: &Path, rows: usize, cols: usize) -> Result<Mask> {
+    let img = image::ImageReader::open(path)
+        .with_context(|| format!("{}: cannot open the visibility mask", path.display()))?
+        .with_guessed_format()
+        .with_context(|| format!("{}: cannot read the visibility mask", path.display()))?
+        .decode()
+        .with_context(|| format!("{}: not a readable PNG visibility mask", path.display()))?
+        .into_luma8();
+    if img.width() as usize != cols || img.height() as usize != rows {
+        bail!(
+            "{}: visibility mask is {} x {} (width x height), expected {cols} x {rows}",
+            path.display(),
+            img.width(),
+            img.height()
+        );
+    }
+    let data = img.into_raw().into_iter().map(|v| (v != 0) as u8).collect();
+    Ok(Mask::from_vec(rows, cols, data)?)
+}

@@ -1,0 +1,126 @@
+//! Measures how fast scene files parse: writes a synthetic prediction file (default
+//! 10,000 scenes × 40 lanes, 40 × 40 association, 20 objects) and reads it back.
+//!
+//! ```text
+//! cargo run --release -p scene --example parse_speed -- [SCENES] [LANES] [OBJECTS]
+//! ```
+
+use std::time::Instant;
+
+use scene::{
+    Centerline, ClassList, LaneGraph, Object, ReadOptions, Scene, read_scenes, write_scenes,
+};
+
+/// A small deterministic generator (no dependency): xorshift64*.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        (self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn synth(n_scenes: usize, n_lanes: usize, n_objects: usize, with_association: bool) -> Vec<Scene> {
+    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    let classes = ClassList::paper();
+    (0..n_scenes)
+        .map(|s| Scene {
+            token: format!("scene-{s:06}"),
+            lanes: LaneGraph {
+                lanes: (0..n_lanes)
+                    .map(|_| Centerline {
+                        points: (0..3)
+                            .map(|_| [rng.next() * 50.0 - 25.0, rng.next() * 49.0 + 1.0])
+                            .collect(),
+                        score: Some(rng.next()),
+                    })
+                    .collect(),
+                edges: (1..n_lanes).map(|i| [i - 1, i]).collect(),
+                association: with_association
+                    .then(|| (0..n_lanes * n_lanes).map(|_| rng.next()).collect()),
+            },
+            objects: (0..n_objects)
+                .map(|k| Object {
+                    class: classes.names()[k % classes.len()].clone(),
+                    center: [rng.next() * 50.0 - 25.0, rng.next() * 49.0 + 1.0],
+                    length: 1.0 + rng.next() * 10.0,
+                    width: 0.5 + rng.next() * 2.0,
+                    yaw: rng.next() * std::f64::consts::PI,
+                    score: Some(rng.next()),
+                })
+                .collect(),
+            visibility: None,
+        })
+        .collect()
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .map(|a| a.parse())
+        .collect::<Result<_, _>>()?;
+    let n_scenes = args.first().copied().unwrap_or(10_000);
+    let n_lanes = args.get(1).copied().unwrap_or(40);
+    let n_objects = args.get(2).copied().unwrap_or(20);
+    let dir = tempfile::tempdir()?;
+    let classes = ClassList::paper();
+    for with_association in [false, true] {
+        let scenes = synth(n_scenes, n_lanes, n_objects, with_association);
+        let path = dir.path().join("pred.jsonl");
+        let t = Instant::now();
+        write_scenes(&path, &scenes)?;
+        let write_s = t.elapsed().as_secs_f64();
+        let bytes = std::fs::metadata(&path)?.len();
+        let mut best = f64::INFINITY;
+        let mut read = None;
+        for _ in 0..3 {
+            let t = Instant::now();
+            read = Some(read_scenes(&path, &ReadOptions::prediction(&classes))?);
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        if read.map(|r| r.scenes) != Some(scenes) {
+            return Err("the scenes read back differ from those written".into());
+        }
+        println!(
+            "{n_scenes} scenes x {n_lanes} lanes, {n_objects} objects, association {}: {:.1} MB, write {:.3} s, read {:.3} s ({:.0} MB/s)",
+            if with_association { "yes" } else { "no " },
+            bytes as f64 / 1e6,
+            write_s,
+            best,
+            bytes as f64 / 1e6 / best
+        );
+        baseline(&path);
+    }
+    Ok(())
+}
+
+/// For comparison: serde_json alone, skipping every value, and building a `Value` tree,
+/// one line at a time on one thread.
+fn baseline(path: &std::path::Path) {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let t = Instant::now();
+    let mut n = 0;
+    for line in text.lines() {
+        if serde_json::from_str::<serde::de::IgnoredAny>(line).is_ok() {
+            n += 1;
+        }
+    }
+    println!(
+        "  serde_json skipping values (IgnoredAny), {n} lines: {:.3} s",
+        t.elapsed().as_secs_f64()
+    );
+    let t = Instant::now();
+    let mut n = 0;
+    for line in text.lines() {
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(line) {
+            n += v.as_object().map_or(0, |o| o.len());
+        }
+    }
+    println!(
+        "  serde_json building a Value tree ({n} fields): {:.3} s",
+        t.elapsed().as_secs_f64()
+    );
+}
