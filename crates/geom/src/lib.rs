@@ -52,6 +52,7 @@ mod error;
 pub mod frame;
 pub mod polygon;
 pub mod raster;
+pub mod rng;
 
 pub use bezier::{Bezier, BezierSampler, Parametrisation, bernstein, binomial};
 pub use boxes::{BevBox, normalise_yaw};
@@ -61,6 +62,7 @@ pub use error::GeomError;
 pub use frame::Roi;
 pub use polygon::{box_iou, clip_convex, convex_iou, signed_area};
 pub use raster::{Mask, Spans, rasterise_convex, round_half_even};
+pub use rng::Rng;
 
 /// A 2-D point or vector: `[x, z]` metres, `[u, v]` normalised or `[col, row]` pixels.
 pub type Point = [f64; 2];

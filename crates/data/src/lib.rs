@@ -1,0 +1,5 @@
+//! bevgraph data: every source of training and evaluation data, turned into ONE dataset
+//! format (DESIGN.md): the synthetic world and its renderer (the embedded default dataset),
+//! and, later, the nuScenes and Argoverse 2 loaders.
+
+pub mod world;
