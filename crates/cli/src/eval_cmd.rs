@@ -89,8 +89,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     } else {
         ClassList::new(known)?
     };
-    let gt = read(&args.gt, SceneKind::GroundTruth, &classes)?;
-    let pred = read(&args.pred, SceneKind::Prediction, &classes)?;
+    let gt = read(&args.gt, SceneKind::GroundTruth, &classes)?.scenes;
+    let pred_read = read(&args.pred, SceneKind::Prediction, &classes)?;
+    let pred = pred_read.scenes;
     if gt.is_empty() {
         bail!("{}: no ground-truth scenes in the file", args.gt.display());
     }
@@ -99,13 +100,24 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         allow_missing: args.allow_missing,
         threads: args.threads,
     };
-    let report = eval::evaluate(&gt, &pred, &visibility, &protocol, &opts).with_context(|| {
-        format!(
-            "evaluating {} against {}",
+    let report = match eval::evaluate(&gt, &pred, &visibility, &protocol, &opts) {
+        Ok(r) => r,
+        // Name the prediction file's line, which the library does not know.
+        Err(eval::EvalError::UnknownToken { token, index }) => bail!(
+            "{}:{}: token: {token:?} is not in the ground truth {}",
             args.pred.display(),
+            pred_read.lines.get(index).copied().unwrap_or(index + 1),
             args.gt.display()
-        )
-    })?;
+        ),
+        Err(e) => {
+            let context = format!(
+                "evaluating {} against {}",
+                args.pred.display(),
+                args.gt.display()
+            );
+            return Err(e).context(context);
+        }
+    };
     if !args.quiet {
         print!("{report}");
     }
@@ -120,13 +132,12 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     Ok(())
 }
 
-fn read(path: &Path, kind: SceneKind, classes: &ClassList) -> Result<Vec<Scene>> {
+fn read(path: &Path, kind: SceneKind, classes: &ClassList) -> Result<scene::ReadOutcome> {
     let outcome = scene::read_scenes(path, &ReadOptions { kind, classes })?;
     for w in &outcome.warnings {
-        tracing::warn!("{w}");
         eprintln!("warning: {w}");
     }
-    Ok(outcome.scenes)
+    Ok(outcome)
 }
 
 /// One mask per GT scene when any scene names a visibility PNG (relative to the GT file).

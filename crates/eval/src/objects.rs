@@ -335,3 +335,239 @@ pub struct ClassInstances {
     /// Scored predicted objects of the class.
     pub pred_objects: u64,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::protocol::Protocol;
+
+    const ROWS: usize = 196;
+    const COLS: usize = 200;
+    const EPS: f64 = 1e-4;
+    const IEPS: f64 = 1e-3;
+    // Class indices of stsu-v1: car, truck, bus, pedestrian, motorcycle, bicycle.
+    const CAR: usize = 0;
+    const TRUCK: usize = 1;
+
+    fn cfg() -> ObjectProtocol {
+        Protocol::stsu_v1().objects.expect("stsu-v1 has objects")
+    }
+
+    /// The axis-aligned box with corner pixels `(c0, r0)` and `(c1, r1)`, rasterised by
+    /// geom: boundary pixels are included, so it covers `(c1 - c0 + 1) * (r1 - r0 + 1)` cells.
+    fn rect(class: usize, c0: u32, r0: u32, c1: u32, r1: u32) -> ObjectCells {
+        let (x0, y0, x1, y1) = (c0 as f64, r0 as f64, c1 as f64, r1 as f64);
+        let cells = geom::rasterise_convex(&[[x0, y0], [x1, y0], [x1, y1], [x0, y1]], ROWS, COLS);
+        assert_eq!(
+            cells.area() as u32,
+            (c1 - c0 + 1) * (r1 - r0 + 1),
+            "raster convention"
+        );
+        ObjectCells { class, cells }
+    }
+
+    /// 10 x 4 = 40 cells: columns 10..=19, rows 20..=23.
+    fn car_a() -> ObjectCells {
+        rect(CAR, 10, 20, 19, 23)
+    }
+
+    fn sample(gt: Vec<ObjectCells>, pred: Vec<ObjectCells>) -> ObjectSample {
+        ObjectSample {
+            gt,
+            pred,
+            visible: None,
+            rows: ROWS,
+            cols: COLS,
+        }
+    }
+
+    fn run_with(cfg: &ObjectProtocol, samples: &[ObjectSample]) -> ObjectMetrics {
+        let mut acc = ObjectAccumulator::new(cfg);
+        for s in samples {
+            acc.add(s);
+        }
+        acc.finish()
+    }
+
+    fn run(samples: &[ObjectSample]) -> ObjectMetrics {
+        run_with(&cfg(), samples)
+    }
+
+    fn class_counts(m: &ObjectMetrics, class: usize) -> (Vec<u64>, Vec<u64>, Vec<u64>) {
+        let c = &m.instance.per_class[class];
+        (c.tp.clone(), c.fp.clone(), c.fn_.clone())
+    }
+
+    #[test]
+    fn no_data_scores_zero() {
+        for m in [run(&[]), run(&[sample(vec![], vec![])])] {
+            assert_eq!(m.iou, vec![0.0; 6]);
+            assert_eq!(m.miou, 0.0);
+            assert_eq!(m.instance.precision, vec![0.0; 3]);
+            assert_eq!(m.instance.recall, vec![0.0; 3]);
+            assert_eq!(m.instance.tp, vec![0; 3]);
+            assert_eq!((m.seg_tp[CAR], m.seg_fp[CAR], m.seg_fn[CAR]), (0, 0, 0));
+        }
+    }
+
+    #[test]
+    fn perfect_prediction_scores_the_reference_epsilon_value() {
+        let m = run(&[sample(vec![car_a()], vec![car_a()])]);
+        assert_eq!((m.seg_tp[CAR], m.seg_fp[CAR], m.seg_fn[CAR]), (40, 0, 0));
+        let iou = 40.0 / (40.0 + EPS);
+        assert_eq!(m.iou, vec![iou, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(m.miou, iou / 6.0);
+        assert_eq!(class_counts(&m, CAR), (vec![1; 3], vec![0; 3], vec![0; 3]));
+        let p = 1.0 / (1.0 + IEPS);
+        assert_eq!(m.instance.precision, vec![p; 3]);
+        assert_eq!(m.instance.recall, vec![p; 3]);
+        let car = &m.instance.per_class[CAR];
+        assert_eq!((car.gt_objects, car.pred_objects), (1, 1));
+    }
+
+    #[test]
+    fn a_prediction_of_the_wrong_class_is_an_fp_and_an_fn() {
+        let truck = ObjectCells {
+            class: TRUCK,
+            ..car_a()
+        };
+        let m = run(&[sample(vec![car_a()], vec![truck])]);
+        assert_eq!((m.seg_tp[CAR], m.seg_fp[CAR], m.seg_fn[CAR]), (0, 0, 40));
+        assert_eq!(
+            (m.seg_tp[TRUCK], m.seg_fp[TRUCK], m.seg_fn[TRUCK]),
+            (0, 40, 0)
+        );
+        assert_eq!(m.iou, vec![0.0; 6]);
+        assert_eq!(class_counts(&m, CAR), (vec![0; 3], vec![0; 3], vec![1; 3]));
+        assert_eq!(
+            class_counts(&m, TRUCK),
+            (vec![0; 3], vec![1; 3], vec![0; 3])
+        );
+        // Pooled over the classes.
+        assert_eq!(
+            (
+                m.instance.tp.clone(),
+                m.instance.fp.clone(),
+                m.instance.fn_.clone()
+            ),
+            (vec![0; 3], vec![1; 3], vec![1; 3])
+        );
+        assert_eq!(m.instance.precision, vec![0.0; 3]);
+    }
+
+    #[test]
+    fn half_overlap_is_a_tp_below_iou_one_third_only() {
+        // GT columns 10..=19, estimate 15..=24 (rows 20..=23): 20 shared cells of 40 + 40.
+        let est = rect(CAR, 15, 20, 24, 23);
+        let m = run(&[sample(vec![car_a()], vec![est])]);
+        assert_eq!((m.seg_tp[CAR], m.seg_fp[CAR], m.seg_fn[CAR]), (20, 20, 20));
+        assert_eq!(m.iou[CAR], 20.0 / (60.0 + EPS));
+        // Instance IoU 20 / 60 = 1/3: >= 0.1 and >= 0.25, not >= 0.5.
+        assert_eq!(
+            class_counts(&m, CAR),
+            (vec![1, 1, 0], vec![0, 0, 1], vec![0, 0, 1])
+        );
+        let p = 1.0 / (1.0 + IEPS);
+        assert_eq!(m.instance.precision, vec![p, p, 0.0]);
+        assert_eq!(m.instance.recall, vec![p, p, 0.0]);
+    }
+
+    #[test]
+    fn surplus_estimates_are_fps_at_the_last_threshold_only_as_the_reference() {
+        // Two estimates for one GT box: the exact one is matched, the far one is surplus.
+        let far = rect(CAR, 100, 50, 109, 53);
+        let s = sample(vec![car_a()], vec![far.clone(), car_a()]);
+        let m = run(std::slice::from_ref(&s));
+        assert_eq!(
+            class_counts(&m, CAR),
+            (vec![1; 3], vec![0, 0, 1], vec![0; 3])
+        );
+        let p = 1.0 / (1.0 + IEPS);
+        assert_eq!(m.instance.precision, vec![p, p, 1.0 / (2.0 + IEPS)]);
+        // The far estimate's cells are FPs of the semantic IoU in any case.
+        assert_eq!((m.seg_tp[CAR], m.seg_fp[CAR], m.seg_fn[CAR]), (40, 40, 0));
+
+        let mut all = cfg();
+        all.surplus_estimates = SurplusEstimates::AllThresholds;
+        let m = run_with(&all, &[s]);
+        assert_eq!(class_counts(&m, CAR), (vec![1; 3], vec![1; 3], vec![0; 3]));
+        assert_eq!(m.instance.precision, vec![1.0 / (2.0 + IEPS); 3]);
+    }
+
+    #[test]
+    fn more_gt_than_estimates_adds_fns_at_every_threshold() {
+        let b = rect(CAR, 100, 50, 109, 53);
+        let m = run(&[sample(vec![car_a(), b], vec![car_a()])]);
+        assert_eq!(class_counts(&m, CAR), (vec![1; 3], vec![0; 3], vec![1; 3]));
+        assert_eq!(m.instance.recall, vec![1.0 / (2.0 + IEPS); 3]);
+        assert_eq!((m.seg_tp[CAR], m.seg_fp[CAR], m.seg_fn[CAR]), (40, 0, 40));
+    }
+
+    #[test]
+    fn visibility_restricts_the_semantic_iou_but_not_the_instance_iou() {
+        // GT columns 10..=19, estimate 15..=24; only columns 0..=19 are visible.
+        let mut visible = Mask::new(ROWS, COLS);
+        for r in 0..ROWS {
+            for c in 0..20 {
+                visible.set(r, c, true);
+            }
+        }
+        let mut s = sample(vec![car_a()], vec![rect(CAR, 15, 20, 24, 23)]);
+        s.visible = Some(visible);
+        let m = run(&[s]);
+        // Visible: the 20 shared cells (TP) and the GT's other 20 (FN); the estimate's own
+        // 20 cells lie in columns 20..=24, hidden.
+        assert_eq!((m.seg_tp[CAR], m.seg_fp[CAR], m.seg_fn[CAR]), (20, 0, 20));
+        assert_eq!(m.iou[CAR], 20.0 / (40.0 + EPS));
+        // The instance IoU still sees whole boxes: 1/3, so no TP at 0.5 (within the visible
+        // cells it would be 20 / 40 = 0.5, a TP).
+        assert_eq!(
+            class_counts(&m, CAR),
+            (vec![1, 1, 0], vec![0, 0, 1], vec![0, 0, 1])
+        );
+    }
+
+    #[test]
+    fn two_samples_accumulate_before_dividing() {
+        let perfect = sample(vec![car_a()], vec![car_a()]);
+        // 5 x 4 = 20 GT cells, not predicted.
+        let missed = sample(vec![rect(CAR, 0, 0, 4, 3)], vec![]);
+        let m = run(&[perfect, missed]);
+        assert_eq!((m.seg_tp[CAR], m.seg_fp[CAR], m.seg_fn[CAR]), (40, 0, 20));
+        // Pooled cells: 40 / 60, not the mean of the per-sample IoUs (1 and 0).
+        assert_eq!(m.iou[CAR], 40.0 / (60.0 + EPS));
+        assert_eq!(class_counts(&m, CAR), (vec![1; 3], vec![0; 3], vec![1; 3]));
+        assert_eq!(m.instance.precision, vec![1.0 / (1.0 + IEPS); 3]);
+        assert_eq!(m.instance.recall, vec![1.0 / (2.0 + IEPS); 3]);
+        let car = &m.instance.per_class[CAR];
+        assert_eq!((car.gt_objects, car.pred_objects), (2, 1));
+    }
+
+    #[test]
+    fn overlapping_boxes_of_one_class_count_their_cells_once() {
+        // Two GT cars sharing 20 cells, one estimate equal to the first.
+        let b = rect(CAR, 15, 20, 24, 23);
+        let m = run(&[sample(vec![car_a(), b], vec![car_a()])]);
+        // Union of the GT boxes: 60 cells, 40 of them estimated.
+        assert_eq!((m.seg_tp[CAR], m.seg_fp[CAR], m.seg_fn[CAR]), (40, 0, 20));
+    }
+
+    #[test]
+    fn merging_partial_accumulators_equals_one_pass() {
+        let a = sample(
+            vec![car_a(), rect(TRUCK, 50, 60, 59, 69)],
+            vec![rect(CAR, 12, 20, 21, 23), rect(TRUCK, 52, 60, 61, 69)],
+        );
+        let b = sample(
+            vec![rect(CAR, 0, 0, 4, 3)],
+            vec![rect(CAR, 1, 0, 5, 3), rect(CAR, 100, 50, 109, 53)],
+        );
+        let one_pass = run(&[a.clone(), b.clone()]);
+        let mut x = ObjectAccumulator::new(&cfg());
+        x.add(&a);
+        let mut y = ObjectAccumulator::new(&cfg());
+        y.add(&b);
+        x.merge(&y);
+        assert_eq!(x.finish(), one_pass);
+    }
+}

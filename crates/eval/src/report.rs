@@ -190,7 +190,7 @@ impl fmt::Display for Report {
             }
             let _ = writeln!(out, "{:>11}", pct(o.miou));
             let i = &o.instance;
-            out.push_str("\ninstances   ");
+            out.push_str("\ninstances (pooled over classes; per class in the JSON)\n            ");
             for t in &i.thresholds {
                 let _ = write!(out, "{:>11}", format!("IoU>={t}"));
             }

@@ -60,6 +60,9 @@ pub struct ReadOutcome {
     /// how often it occurred: one per distinct unknown field (e.g. `lanes[].conf`), one
     /// for duplicate edges, one for `visibility` fields.
     pub warnings: Vec<String>,
+    /// For each scene, the 1-based file line on which it starts (for later messages about
+    /// a scene, e.g. a prediction whose token the ground truth does not have).
+    pub lines: Vec<usize>,
 }
 
 /// Where a piece of text comes from, for error messages.
@@ -585,6 +588,7 @@ fn read_text(text: &str, path: &Path, opts: &ReadOptions<'_>) -> Result<ReadOutc
     };
     let mut reader = FileReader {
         scenes: Vec::new(),
+        lines: Vec::new(),
         tokens: HashMap::new(),
         warnings: Warnings::default(),
     };
@@ -743,6 +747,7 @@ fn array_error(text: &str, path: &Path, bom: usize) -> SceneError {
 /// The per-file part of reading, in file order: token uniqueness, warning counts.
 struct FileReader {
     scenes: Vec<Scene>,
+    lines: Vec<usize>,
     /// token -> (line, element) of its first scene.
     tokens: HashMap<String, (usize, Option<usize>)>,
     warnings: Warnings,
@@ -781,6 +786,7 @@ impl FileReader {
             });
         }
         self.scenes.push(parsed.scene);
+        self.lines.push(origin.line);
         Ok(())
     }
 
@@ -788,6 +794,7 @@ impl FileReader {
         ReadOutcome {
             scenes: self.scenes,
             warnings: self.warnings.finish(),
+            lines: self.lines,
         }
     }
 }

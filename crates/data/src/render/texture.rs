@@ -1,0 +1,126 @@
+//! A tileable multi-scale noise texture with a mip pyramid, built once per process.
+//!
+//! The ground (asphalt grain, stains, grass patches) and the clouds sample this one texture
+//! at different scales. Far pixels read coarser mip levels, chosen from the pixel's
+//! footprint, so distant ground does not sparkle.
+
+use std::sync::OnceLock;
+
+use geom::Rng;
+
+/// log2 of the size of level 0.
+const SIZE_LOG2: u32 = 8;
+/// Side of level 0, texels.
+const SIZE: usize = 1 << SIZE_LOG2;
+
+/// The noise texture: `levels[l]` is `(SIZE >> l)²` values in `[-1, 1]`, row-major.
+pub(super) struct Texture {
+    levels: Vec<Vec<f32>>,
+}
+
+/// The process-wide texture (built on first use, about a millisecond, the same in every
+/// build: it is seeded with a constant).
+pub(super) fn texture() -> &'static Texture {
+    static TEXTURE: OnceLock<Texture> = OnceLock::new();
+    TEXTURE.get_or_init(Texture::build)
+}
+
+impl Texture {
+    fn build() -> Texture {
+        let mut rng = Rng::new(0x5EED_7E47_u64);
+        let mut acc = vec![0f32; SIZE * SIZE];
+        // Value noise octaves whose lattice periods divide the tile, so it wraps seamlessly.
+        for (period, amp) in [
+            (64usize, 1.0f32),
+            (32, 0.75),
+            (16, 0.55),
+            (8, 0.45),
+            (4, 0.4),
+            (2, 0.35),
+            (1, 0.3),
+        ] {
+            let n = SIZE / period;
+            let lattice: Vec<f32> = (0..n * n)
+                .map(|_| rng.range(-1.0, 1.0) as f32)
+                .collect();
+            for y in 0..SIZE {
+                let (y0, fy) = (y / period, smooth((y % period) as f32 / period as f32));
+                let y1 = (y0 + 1) % n;
+                for x in 0..SIZE {
+                    let (x0, fx) = (x / period, smooth((x % period) as f32 / period as f32));
+                    let x1 = (x0 + 1) % n;
+                    let top = lerp(lattice[y0 * n + x0], lattice[y0 * n + x1], fx);
+                    let bottom = lerp(lattice[y1 * n + x0], lattice[y1 * n + x1], fx);
+                    acc[y * SIZE + x] += amp * lerp(top, bottom, fy);
+                }
+            }
+        }
+        let mean = acc.iter().sum::<f32>() / acc.len() as f32;
+        let max = acc.iter().map(|v| (v - mean).abs()).fold(1e-6, f32::max);
+        for v in &mut acc {
+            *v = (*v - mean) / max;
+        }
+        let mut levels = vec![acc];
+        let mut size = SIZE;
+        while size > 1 {
+            let prev = &levels[levels.len() - 1];
+            let half = size / 2;
+            let mut next = vec![0f32; half * half];
+            for y in 0..half {
+                for x in 0..half {
+                    let at = |dx: usize, dy: usize| prev[(2 * y + dy) * size + 2 * x + dx];
+                    next[y * half + x] = 0.25 * (at(0, 0) + at(1, 0) + at(0, 1) + at(1, 1));
+                }
+            }
+            levels.push(next);
+            size = half;
+        }
+        Texture { levels }
+    }
+
+    /// The texture at world point `(x, y)` for a texel of `1 / inv_texel` metres, filtered
+    /// for a pixel footprint of `footprint` metres (nearest texel of the mip level whose
+    /// texels are about the footprint). In `[-1, 1]`; 0 on average.
+    #[inline]
+    pub(super) fn sample(&self, x: f64, y: f64, inv_texel: f64, footprint: f64) -> f32 {
+        let ratio = footprint * inv_texel;
+        let level = if ratio < 2.0 {
+            0
+        } else {
+            ((ratio as u32).ilog2()).min(SIZE_LOG2)
+        };
+        let scale = inv_texel / f64::from(1u32 << level);
+        let mask = (SIZE >> level) as i64 - 1;
+        let ix = (x * scale).floor() as i64 & mask;
+        let iy = (y * scale).floor() as i64 & mask;
+        let side = (SIZE >> level) as i64;
+        self.levels[level as usize][(iy * side + ix) as usize]
+    }
+}
+
+fn smooth(t: f32) -> f32 {
+    t * t * (3.0 - 2.0 * t)
+}
+
+fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    a + (b - a) * t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn texture_is_centred_bounded_and_its_coarsest_level_is_the_mean() {
+        let t = texture();
+        assert_eq!(t.levels.len(), SIZE_LOG2 as usize + 1);
+        assert!(t.levels[0].iter().all(|v| (-1.0..=1.0).contains(v)));
+        assert!(t.levels[SIZE_LOG2 as usize][0].abs() < 1e-4);
+        // Wraps: one tile apart is the same texel.
+        let a = t.sample(0.3, 0.7, 10.0, 0.0);
+        let b = t.sample(0.3 + 25.6, 0.7 - 25.6, 10.0, 0.0);
+        assert_eq!(a, b);
+        // A huge footprint reads the mean.
+        assert!(t.sample(3.0, 4.0, 10.0, 1e6).abs() < 1e-4);
+    }
+}
