@@ -68,9 +68,10 @@ fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
     let gen_s = t0.elapsed().as_secs_f64();
     let lanes: usize = gt.iter().map(|s| s.lanes.lanes.len()).sum();
     let pred_lanes: usize = pred.iter().map(|s| s.lanes.lanes.len()).sum();
-    println!(
+    crate::outln!(
         "generated {} pairs in {gen_s:.2} s: {lanes} GT lanes, {pred_lanes} predicted lanes (seed {})",
-        a.samples, a.seed
+        a.samples,
+        a.seed
     );
     let opts = EvalOptions {
         allow_missing: false,
@@ -89,8 +90,9 @@ fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
         best = best.min(t.elapsed().as_secs_f64());
         report = Some(r);
     }
-    println!(
-        "metric time (stsu-v1, {what}, {threads} threads): {best:.3} s for {} samples = {:.0} samples/s",
+    crate::outln!(
+        "metric time (stsu-v1, {what}, {threads} thread{}): {best:.3} s for {} samples = {:.0} samples/s",
+        if threads == 1 { "" } else { "s" },
         a.samples,
         a.samples as f64 / best
     );
@@ -119,8 +121,8 @@ fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
         let t = Instant::now();
         let r2 = eval::evaluate(&gt2.scenes, &pred2.scenes, &[], &protocol, &opts)?;
         let eval_s = t.elapsed().as_secs_f64();
-        println!("wrote {} and {}", g.display(), p.display());
-        println!(
+        crate::outln!("wrote {} and {}", g.display(), p.display());
+        crate::outln!(
             "from files: read {read_s:.3} s + metrics {eval_s:.3} s = {:.0} samples/s end to end",
             a.samples as f64 / (read_s + eval_s)
         );
@@ -135,7 +137,7 @@ fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
         scene::write_bytes_atomic(out, r.to_json_pretty().as_bytes())?;
     }
     if let Some(r) = &report {
-        print!("\n{r}");
+        crate::out!("\n{r}");
     }
     Ok(())
 }

@@ -119,14 +119,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
     };
     if !args.quiet {
-        print!("{report}");
+        crate::out!("{report}");
     }
     if let Some(out) = &args.json {
         let mut text = report.to_json_pretty();
         text.push('\n');
         scene::write_bytes_atomic(out, text.as_bytes())?;
         if !args.quiet {
-            println!("\nmetrics written to {}", out.display());
+            crate::outln!("\nmetrics written to {}", out.display());
         }
     }
     Ok(())

@@ -52,6 +52,25 @@ fn main() -> ExitCode {
     }
 }
 
+/// `print!` that does not panic when stdout is closed (`bevgraph ... | head`): output to a
+/// closed pipe is dropped, and the command still finishes its work and its files.
+#[macro_export]
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
+/// `println!` without the panic on a closed stdout; see [`out!`].
+#[macro_export]
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
 fn init_logging(verbose: u8) {
     use tracing_subscriber::filter::LevelFilter;
     let level = match verbose {

@@ -2,4 +2,8 @@
 //! format (DESIGN.md): the synthetic world and its renderer (the embedded default dataset),
 //! and, later, the nuScenes and Argoverse 2 loaders.
 
+pub mod dataset;
+pub mod groundtruth;
+pub mod render;
 pub mod world;
+pub mod worldgen;

@@ -4,9 +4,9 @@
 //!
 //! Surfaces: for each cell the index keeps the topmost polygon that covers the whole cell
 //! (its *base*) and, above it, the polygons whose edges cross the cell (*layers*, top first),
-//! each with whether the cell centre is inside it and the edges that cross the cell. A point
-//! is inside a layer's polygon iff the centre's status flips an odd number of times along the
-//! segment centre -> point; only edges crossing the cell can cut that segment, so the test is
+//! each with whether the cell's reference point (near the centre) is inside it and the edges that cross the cell. A point
+//! is inside a layer's polygon iff the reference's status flips an odd number of times along
+//! the segment reference -> point; only edges crossing the cell can cut that segment, so the test is
 //! exact and local.
 
 use geom::Point;
@@ -73,7 +73,7 @@ impl Shadow {
     /// A shadow for a convex polygon (either orientation, at least three vertices).
     pub(super) fn new(polygon: Vec<Point>, soft: f64, dark: f32) -> Option<Shadow> {
         let area = geom::signed_area(&polygon);
-        if polygon.len() < 3 || !(area.abs() > 1e-9) {
+        if polygon.len() < 3 || area.is_nan() || area.abs() <= 1e-9 {
             return None;
         }
         let sign = if area > 0.0 { 1.0 } else { -1.0 };
@@ -102,8 +102,12 @@ impl Shadow {
     #[inline]
     pub(super) fn amount(&self, p: Point) -> f32 {
         let mut d = f64::NEG_INFINITY;
+        let half = 0.5 * self.soft;
         for l in &self.lines {
             d = d.max(l[0] * p[0] + l[1] * p[1] - l[2]);
+            if d >= half {
+                return 0.0;
+            }
         }
         (0.5 - d / self.soft).clamp(0.0, 1.0) as f32
     }
@@ -120,13 +124,16 @@ struct Cell {
 #[derive(Clone, Copy, Debug)]
 struct Layer {
     kind: SurfaceKind,
-    centre_inside: bool,
+    ref_inside: bool,
     edges: (u32, u32),
 }
 
 /// Extra reach of a paint primitive into neighbouring cells (metres): far pixels with wide
 /// footprints still see faint paint a little beyond its band.
 const PAINT_MARGIN: f64 = 0.75;
+
+/// Where a cell's reference point sits, in cells from its corner.
+const REF_OFFSET: [f64; 2] = [0.517_3, 0.529_1];
 
 /// The grid index over a world's ground.
 pub(super) struct GroundIndex {
@@ -229,13 +236,14 @@ impl GroundIndex {
         None
     }
 
-    /// The centre of a cell.
+    /// The reference point of a cell, whose inside status the layers store: near the
+    /// centre, off the round coordinates that polygon edges tend to lie on.
     #[inline]
-    fn centre(&self, cell: usize) -> Point {
+    fn reference(&self, cell: usize) -> Point {
         let (ix, iy) = (cell % self.nx, cell / self.nx);
         [
-            self.x0 + (ix as f64 + 0.5) * self.cell,
-            self.y0 + (iy as f64 + 0.5) * self.cell,
+            self.x0 + (ix as f64 + REF_OFFSET[0]) * self.cell,
+            self.y0 + (iy as f64 + REF_OFFSET[1]) * self.cell,
         ]
     }
 
@@ -254,11 +262,11 @@ impl GroundIndex {
         if c.layers.0 == c.layers.1 {
             return c.base;
         }
-        let centre = self.centre(cell);
+        let reference = self.reference(cell);
         for layer in &self.layers[c.layers.0 as usize..c.layers.1 as usize] {
-            let mut inside = layer.centre_inside;
+            let mut inside = layer.ref_inside;
             for e in &self.edges[layer.edges.0 as usize..layer.edges.1 as usize] {
-                if crosses(centre, p, e) {
+                if crosses(reference, p, e) {
                     inside = !inside;
                 }
             }
@@ -267,6 +275,38 @@ impl GroundIndex {
             }
         }
         c.base
+    }
+
+    /// The nearest surface-polygon edge crossing `cell` to `p`, within `max` metres: its
+    /// distance and the unit vector from `p` towards it. `None` in cells no edge crosses.
+    #[inline]
+    pub(super) fn nearest_edge(&self, cell: usize, p: Point, max: f64) -> Option<(f64, Point)> {
+        let c = &self.cells[cell];
+        if c.layers.0 == c.layers.1 {
+            return None;
+        }
+        let first = self.layers[c.layers.0 as usize].edges.0 as usize;
+        let last = self.layers[c.layers.1 as usize - 1].edges.1 as usize;
+        let mut best = max * max;
+        let mut found: Option<Point> = None;
+        for e in &self.edges[first..last] {
+            let (dx, dy) = (e[2] - e[0], e[3] - e[1]);
+            let len2 = dx * dx + dy * dy;
+            let t = if len2 > 0.0 {
+                (((p[0] - e[0]) * dx + (p[1] - e[1]) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let v = [e[0] + t * dx - p[0], e[1] + t * dy - p[1]];
+            let d2 = v[0] * v[0] + v[1] * v[1];
+            if d2 < best {
+                best = d2;
+                found = Some(v);
+            }
+        }
+        let v = found?;
+        let d = best.sqrt();
+        (d > 1e-12).then(|| (d, [v[0] / d, v[1] / d]))
     }
 
     /// The paint primitives listed in a cell (indices into `prims`, grouped).
@@ -329,7 +369,7 @@ impl GroundIndex {
     fn build_surfaces(&mut self, world: &World) {
         let ncells = self.cells.len();
         let mut base_poly: Vec<i64> = vec![-1; ncells];
-        // (cell, polygon, centre inside, edge coordinates) of every cell an edge crosses.
+        // (cell, polygon, reference inside, edge coordinates) of every cell an edge crosses.
         let mut partial: Vec<(u32, u32, bool, Vec<[f64; 4]>)> = Vec::new();
         let mut touched: Vec<(u32, u32)> = Vec::new();
         let mut stamp: Vec<u32> = vec![u32::MAX; ncells];
@@ -358,17 +398,21 @@ impl GroundIndex {
             let Some((_, (r0, r1))) = self.cell_range([self.x0, ylo], [self.x0, yhi]) else {
                 continue;
             };
-            let mut rows: Vec<Vec<f64>> = Vec::with_capacity(r1 - r0 + 1);
-            for r in r0..=r1 {
-                let yc = self.y0 + (r as f64 + 0.5) * self.cell;
+            let crossings = |y: f64| {
                 let mut xs = Vec::new();
                 for i in 0..n {
                     let (a, b) = (poly[i], poly[(i + 1) % n]);
-                    if (a[1] <= yc) != (b[1] <= yc) {
-                        xs.push(a[0] + (yc - a[1]) * (b[0] - a[0]) / (b[1] - a[1]));
+                    if (a[1] <= y) != (b[1] <= y) {
+                        xs.push(a[0] + (y - a[1]) * (b[0] - a[0]) / (b[1] - a[1]));
                     }
                 }
                 xs.sort_unstable_by(f64::total_cmp);
+                xs
+            };
+            // Per row: the crossings through the reference points (for partial cells).
+            let mut rows: Vec<Vec<f64>> = Vec::with_capacity(r1 - r0 + 1);
+            for r in r0..=r1 {
+                let xs = crossings(self.y0 + (r as f64 + 0.5) * self.cell);
                 // Cells whose centre is inside and that no edge touches: fully covered.
                 for pair in xs.chunks_exact(2) {
                     let c0 = ((pair[0] - self.x0) * self.inv_cell - 0.5).ceil().max(0.0);
@@ -385,9 +429,9 @@ impl GroundIndex {
                         }
                     }
                 }
-                rows.push(xs);
+                rows.push(crossings(self.y0 + (r as f64 + REF_OFFSET[1]) * self.cell));
             }
-            // Partial cells: their centre status and their edges.
+            // Partial cells: their reference point's status and their edges.
             let mut k = 0;
             while k < touched.len() {
                 let c = touched[k].0;
@@ -398,11 +442,11 @@ impl GroundIndex {
                     edges.push([a[0], a[1], b[0], b[1]]);
                     k += 1;
                 }
-                let centre = self.centre(c as usize);
+                let reference = self.reference(c as usize);
                 let row = c as usize / self.nx;
                 let inside = row >= r0 && row <= r1 && {
                     let xs = &rows[row - r0];
-                    xs.partition_point(|&x| x < centre[0]) % 2 == 1
+                    xs.partition_point(|&x| x < reference[0]) % 2 == 1
                 };
                 partial.push((c, pi as u32, inside, edges));
             }
@@ -421,7 +465,7 @@ impl GroundIndex {
             }
             self.layers.push(Layer {
                 kind: world.surfaces[pi as usize].kind,
-                centre_inside: inside,
+                ref_inside: inside,
                 edges: (start, self.edges.len() as u32),
             });
             cell.layers.1 = self.layers.len() as u32;
@@ -517,8 +561,9 @@ pub(super) fn band_coverage(d: f64, lo: f64, hi: f64, fw: f64) -> f64 {
 /// the pattern's integral at the two ends of the filter).
 #[inline]
 pub(super) fn periodic_coverage(s: f64, period: f64, duty: f64, fw: f64) -> f64 {
+    let inv_period = 1.0 / period;
     let integral = |x: f64| {
-        let k = (x / period).floor();
+        let k = super::texture::floor_i64(x * inv_period) as f64;
         k * duty + (x - k * period).clamp(0.0, duty)
     };
     let h = 0.5 * fw;

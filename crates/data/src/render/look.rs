@@ -83,7 +83,11 @@ pub(super) struct Look {
 }
 
 fn pick(rng: &mut Rng, r: [f64; 2]) -> f64 {
-    let (lo, hi) = if r[0] <= r[1] { (r[0], r[1]) } else { (r[1], r[0]) };
+    let (lo, hi) = if r[0] <= r[1] {
+        (r[0], r[1])
+    } else {
+        (r[1], r[0])
+    };
     if lo == hi { lo } else { rng.range(lo, hi) }
 }
 

@@ -53,12 +53,12 @@ pub(super) fn marking_prims(world: &World, look: &Look) -> Vec<Prim> {
             .map(|b| b[0].abs().max(b[1].abs()))
             .fold(0.0, f64::max);
         let mut s0 = 0.0;
-        for pair in m.polyline.windows(2) {
-            let Some((dir, len)) = direction(pair[0], pair[1]) else {
+        for (a, b) in simplify(&m.polyline) {
+            let Some((dir, len)) = direction(a, b) else {
                 continue;
             };
             prims.push(Prim {
-                a: pair[0],
+                a,
                 dir,
                 len,
                 s0,
@@ -135,7 +135,8 @@ pub(super) fn curb_prims(
                 let p = [a[0] + t0 * dir[0], a[1] + t0 * dir[1]];
                 let q = [a[0] + t1 * dir[0], a[1] + t1 * dir[1]];
                 // Continue the previous run's group when this run starts where it ended.
-                if last_end != Some(p) {
+                let continues = last_end.is_some_and(|e| (e[0] - p[0]).hypot(e[1] - p[1]) < 1e-6);
+                if !continues {
                     group += 1;
                 }
                 last_end = if k == pieces { Some(q) } else { None };
@@ -175,6 +176,41 @@ pub(super) fn curb_prims(
     prims
 }
 
+/// Tolerance of [`simplify`] (metres).
+const SIMPLIFY_TOLERANCE: f64 = 0.003;
+/// The most input points one simplified segment spans.
+const SIMPLIFY_SPAN: usize = 64;
+
+/// The polyline as fewer straight pieces: consecutive points are merged into one segment
+/// while every point in between stays within [`SIMPLIFY_TOLERANCE`] of it (a straight line
+/// sampled every 0.5 m becomes one segment per 32 m), which cuts the primitives each
+/// pixel tests.
+fn simplify(line: &[Point]) -> Vec<(Point, Point)> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i + 1 < line.len() {
+        let a = line[i];
+        let mut j = i + 1;
+        while j + 1 < line.len() && j + 1 - i <= SIMPLIFY_SPAN {
+            let b = line[j + 1];
+            let Some((dir, _)) = direction(a, b) else {
+                break;
+            };
+            let straight = line[i + 1..=j].iter().all(|p| {
+                let d = (p[0] - a[0]) * dir[1] - (p[1] - a[1]) * dir[0];
+                d.abs() <= SIMPLIFY_TOLERANCE
+            });
+            if !straight {
+                break;
+            }
+            j += 1;
+        }
+        out.push((a, line[j]));
+        i = j;
+    }
+    out
+}
+
 fn direction(a: Point, b: Point) -> Option<(Point, f64)> {
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let len = dx.hypot(dy);
@@ -188,4 +224,28 @@ pub(super) fn unit_hash(seed: u64, k: u64) -> f64 {
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^= z >> 31;
     (z >> 11) as f64 / (1u64 << 53) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn simplify_merges_straight_runs_and_keeps_corners() {
+        let mut line: Vec<Point> = (0..=10).map(|k| [f64::from(k) * 0.5, 0.0]).collect();
+        line.extend((1..=4).map(|k| [5.0, f64::from(k) * 0.5]));
+        let s = simplify(&line);
+        assert_eq!(s, vec![([0.0, 0.0], [5.0, 0.0]), ([5.0, 0.0], [5.0, 2.0])]);
+        // A gentle curve stays within the tolerance of its chords.
+        let arc: Vec<Point> = (0..200)
+            .map(|k| {
+                let t = f64::from(k) * 0.5 / 50.0;
+                [50.0 * t.sin(), 50.0 * (1.0 - t.cos())]
+            })
+            .collect();
+        let s = simplify(&arc);
+        assert!(s.len() < 199 && s.len() > 10, "{}", s.len());
+        assert_eq!(s[0].0, arc[0]);
+        assert_eq!(s[s.len() - 1].1, arc[199]);
+    }
 }

@@ -13,9 +13,10 @@ const SIZE_LOG2: u32 = 8;
 /// Side of level 0, texels.
 const SIZE: usize = 1 << SIZE_LOG2;
 
-/// The noise texture: `levels[l]` is `(SIZE >> l)²` values in `[-1, 1]`, row-major.
+/// The noise texture: `levels[l]` is `(SIZE >> l)²` values in `[-127, 127]` (standing for
+/// `[-1, 1]`), row-major; one byte a texel keeps level 0 (64 KiB) in the L2 cache.
 pub(super) struct Texture {
-    levels: Vec<Vec<f32>>,
+    levels: Vec<Vec<i8>>,
 }
 
 /// The process-wide texture (built on first use, about a millisecond, the same in every
@@ -40,9 +41,7 @@ impl Texture {
             (1, 0.3),
         ] {
             let n = SIZE / period;
-            let lattice: Vec<f32> = (0..n * n)
-                .map(|_| rng.range(-1.0, 1.0) as f32)
-                .collect();
+            let lattice: Vec<f32> = (0..n * n).map(|_| rng.range(-1.0, 1.0) as f32).collect();
             for y in 0..SIZE {
                 let (y0, fy) = (y / period, smooth((y % period) as f32 / period as f32));
                 let y1 = (y0 + 1) % n;
@@ -60,7 +59,7 @@ impl Texture {
         for v in &mut acc {
             *v = (*v - mean) / max;
         }
-        let mut levels = vec![acc];
+        let mut levels: Vec<Vec<f32>> = vec![acc];
         let mut size = SIZE;
         while size > 1 {
             let prev = &levels[levels.len() - 1];
@@ -75,6 +74,10 @@ impl Texture {
             levels.push(next);
             size = half;
         }
+        let levels = levels
+            .iter()
+            .map(|l| l.iter().map(|v| (v * 127.0).round() as i8).collect())
+            .collect();
         Texture { levels }
     }
 
@@ -91,11 +94,18 @@ impl Texture {
         };
         let scale = inv_texel / f64::from(1u32 << level);
         let mask = (SIZE >> level) as i64 - 1;
-        let ix = (x * scale).floor() as i64 & mask;
-        let iy = (y * scale).floor() as i64 & mask;
+        let ix = floor_i64(x * scale) & mask;
+        let iy = floor_i64(y * scale) & mask;
         let side = (SIZE >> level) as i64;
-        self.levels[level as usize][(iy * side + ix) as usize]
+        f32::from(self.levels[level as usize][(iy * side + ix) as usize]) * (1.0 / 127.0)
     }
+}
+
+/// `floor` as an integer without the libm call (for |x| < 2^63; NaN gives 0).
+#[inline]
+pub(super) fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    if (i as f64) > x { i - 1 } else { i }
 }
 
 fn smooth(t: f32) -> f32 {
@@ -114,13 +124,21 @@ mod tests {
     fn texture_is_centred_bounded_and_its_coarsest_level_is_the_mean() {
         let t = texture();
         assert_eq!(t.levels.len(), SIZE_LOG2 as usize + 1);
-        assert!(t.levels[0].iter().all(|v| (-1.0..=1.0).contains(v)));
-        assert!(t.levels[SIZE_LOG2 as usize][0].abs() < 1e-4);
+        assert!(t.levels[0].iter().all(|&v| v > -128));
+        assert!(t.levels[0].iter().any(|&v| v > 60) && t.levels[0].iter().any(|&v| v < -60));
+        assert_eq!(t.levels[SIZE_LOG2 as usize][0], 0);
         // Wraps: one tile apart is the same texel.
-        let a = t.sample(0.3, 0.7, 10.0, 0.0);
-        let b = t.sample(0.3 + 25.6, 0.7 - 25.6, 10.0, 0.0);
+        let a = t.sample(0.35, 0.75, 10.0, 0.0);
+        let b = t.sample(0.35 + 25.6, 0.75 - 25.6, 10.0, 0.0);
         assert_eq!(a, b);
         // A huge footprint reads the mean.
-        assert!(t.sample(3.0, 4.0, 10.0, 1e6).abs() < 1e-4);
+        assert_eq!(t.sample(3.0, 4.0, 10.0, 1e6), 0.0);
+    }
+
+    #[test]
+    fn floor_i64_is_floor() {
+        for x in [-2.5, -2.0, -0.1, 0.0, 0.1, 2.0, 2.9, -1e12 - 0.5] {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
     }
 }

@@ -40,11 +40,7 @@ impl Arm {
 
     /// Arc length of a point `d` metres from the mouth into the road.
     pub fn s_into(&self, road: &Road, d: f64) -> f64 {
-        if self.at_start {
-            d
-        } else {
-            road.length() - d
-        }
+        if self.at_start { d } else { road.length() - d }
     }
 
     /// Whether traffic entering the node uses the road's forward side.
@@ -120,7 +116,13 @@ fn chance(rng: &mut Rng, p: f64) -> bool {
 /// Pieces `(length, curvature)` from `start` outwards until the map radius is passed:
 /// a first straight of `first` metres, then straights and arcs (if `curvy`), the total
 /// heading change kept within +-60 degrees, and a final straight to the boundary.
-fn chain(rng: &mut Rng, cfg: &WorldConfig, start: Pose, first: f64, curvy: bool) -> Vec<(f64, f64)> {
+fn chain(
+    rng: &mut Rng,
+    cfg: &WorldConfig,
+    start: Pose,
+    first: f64,
+    curvy: bool,
+) -> Vec<(f64, f64)> {
     let radius = cfg.map_radius;
     let mut pieces = vec![(first, 0.0)];
     let mut pose = start.advance(first, 0.0);
@@ -335,7 +337,9 @@ impl Builder<'_> {
     /// A node with arms to the map boundary for every plan except `skip` (the arms listed
     /// in `linked` are filled in by the caller).
     fn node(&mut self, center: Point, plans: &[ArmPlan], linked: &[usize]) -> usize {
-        let curb = self.rng.range(self.cfg.curb_radius[0], self.cfg.curb_radius[1]);
+        let curb = self
+            .rng
+            .range(self.cfg.curb_radius[0], self.cfg.curb_radius[1]);
         let mouth = mouths(plans, self.cfg.shoulder, curb);
         let id = self.nodes.len();
         let mut arms = Vec::with_capacity(plans.len());
@@ -364,6 +368,7 @@ impl Builder<'_> {
             let t_lo = self.rng.range(12.0, 22.0) + 3.0 + crosswalk.unwrap_or(0.0);
             let fwd = maybe_taper(self.rng, self.cfg, nf, true, t_lo);
             let bwd = maybe_taper(self.rng, self.cfg, nb, true, t_lo);
+            let (fwd, bwd) = align_tapers(fwd, bwd);
             let r = self.road(line, plan.lane_width, fwd, bwd);
             self.roads[r].start_node = Some(id);
             arms.push(Arm {
@@ -413,6 +418,7 @@ fn corridor(b: &mut Builder<'_>) {
     let fwd = maybe_taper(b.rng, cfg, nf, true, t_lo);
     let t_lo = s_center + b.rng.range(-35.0, 25.0);
     let bwd = maybe_taper(b.rng, cfg, nb, true, t_lo);
+    let (fwd, bwd) = align_tapers(fwd, bwd);
     b.road(line, w, fwd, bwd);
 }
 
@@ -467,7 +473,7 @@ fn two_nodes(b: &mut Builder<'_>) {
         // Keep the counts at both mouths as planned: a taper changes the far end's count,
         // so only the near end (s = 0) is fixed; the far end's count follows.
         let bwd = maybe_taper(b.rng, cfg, nb, true, t_lo);
-        (fwd, bwd)
+        align_tapers(fwd, bwd)
     } else {
         (Side::uniform(nf), Side::uniform(nb))
     };
@@ -568,28 +574,49 @@ fn valid(net: &Network) -> bool {
     true
 }
 
-/// Cuts every road into map-lane sections: breaks 15–45 m apart, and at the taper ends
-/// (never inside a taper).
+/// Shortest map lane cut from a road (metres): shorter lanes would have too few visible
+/// cells to be kept and would break the graph.
+const MIN_SECTION: f64 = 8.0;
+
+/// Makes the tapers of a road's two sides either coincide or lie at least
+/// [`MIN_SECTION`] apart, so that no map lane between their ends is too short.
+fn align_tapers(fwd: Side, mut bwd: Side) -> (Side, Side) {
+    if fwd.has_taper() && bwd.has_taper() {
+        let ends = [fwd.t0, fwd.t1];
+        let close = [bwd.t0, bwd.t1]
+            .iter()
+            .any(|b| ends.iter().any(|e| (b - e).abs() < MIN_SECTION + 2.0));
+        let overlap = bwd.t0 < fwd.t1 + MIN_SECTION && fwd.t0 < bwd.t1 + MIN_SECTION;
+        if close || overlap {
+            bwd.t0 = fwd.t0;
+            bwd.t1 = fwd.t1;
+        }
+    }
+    (fwd, bwd)
+}
+
+/// Cuts every road into map-lane sections: at the taper ends (never inside a taper), and
+/// every 15–45 m, no section shorter than [`MIN_SECTION`].
 fn place_breaks(rng: &mut Rng, road: &mut Road) {
     let len = road.length();
     let tapers: Vec<(f64, f64)> = road.tapers().collect();
-    let mut breaks = vec![0.0, len];
+    let mut fixed = vec![0.0, len];
     for &(t0, t1) in &tapers {
-        breaks.push(t0);
-        breaks.push(t1);
+        fixed.push(t0);
+        fixed.push(t1);
     }
+    let mut breaks = fixed.clone();
     let mut s = rng.range(10.0, 40.0);
-    while s < len - 10.0 {
-        let clear = tapers
-            .iter()
-            .all(|&(t0, t1)| s < t0 - 6.0 || s > t1 + 6.0);
-        if clear {
+    while s < len - MIN_SECTION {
+        let outside = tapers.iter().all(|&(t0, t1)| s < t0 || s > t1);
+        let far = breaks.iter().all(|b| (b - s).abs() >= MIN_SECTION);
+        if outside && far {
             breaks.push(s);
         }
         s += rng.range(15.0, 45.0);
     }
     breaks.sort_by(f64::total_cmp);
-    breaks.dedup_by(|a, b| (*a - *b).abs() < 1.0);
+    breaks.dedup_by(|a, b| (*a - *b).abs() < 1e-6);
     // Keep the exact ends.
     if let Some(first) = breaks.first_mut() {
         *first = 0.0;
@@ -653,6 +680,7 @@ pub(crate) fn network(rng: &mut Rng, cfg: &WorldConfig) -> Network {
         };
         if valid(&net) {
             for road in &mut net.roads {
+                drop_stray_tapers(road);
                 place_breaks(rng, road);
             }
             return net;
@@ -676,7 +704,19 @@ pub(crate) fn network(rng: &mut Rng, cfg: &WorldConfig) -> Network {
         yellow_separator,
     };
     for road in &mut net.roads {
+        drop_stray_tapers(road);
         place_breaks(rng, road);
     }
     net
+}
+
+/// Removes a taper that does not fit inside its road with [`MIN_SECTION`] to spare at both
+/// ends (the side keeps its lane count at `s = 0`).
+fn drop_stray_tapers(road: &mut Road) {
+    let len = road.length();
+    for side in [&mut road.fwd, &mut road.bwd] {
+        if side.has_taper() && (side.t0 < MIN_SECTION || side.t1 > len - MIN_SECTION) {
+            *side = Side::uniform(side.n0);
+        }
+    }
 }

@@ -107,16 +107,16 @@ impl RefLine {
 
     /// The largest absolute curvature of any piece.
     pub fn max_curvature(&self) -> f64 {
-        self.pieces.iter().map(|p| p.kappa.abs()).fold(0.0, f64::max)
+        self.pieces
+            .iter()
+            .map(|p| p.kappa.abs())
+            .fold(0.0, f64::max)
     }
 
     /// The pose at arc length `s` (clamped to `[0, length]`).
     pub fn pose(&self, s: f64) -> Pose {
         let s = s.clamp(0.0, self.length);
-        let i = self
-            .pieces
-            .partition_point(|p| p.s0 <= s)
-            .saturating_sub(1);
+        let i = self.pieces.partition_point(|p| p.s0 <= s).saturating_sub(1);
         let piece = &self.pieces[i];
         piece.start.advance(s - piece.s0, piece.kappa)
     }
@@ -267,22 +267,6 @@ impl Side {
             b <= self.t1 + 1e-9
         }
     }
-
-    /// Whether lane `k` is at its own (full) offset over `[a, b]`: outside the taper.
-    pub fn settled_over(&self, k: usize, a: f64, b: f64) -> bool {
-        let lo = self.n0.min(self.n1);
-        if k < lo {
-            return true;
-        }
-        if !self.exists_over(k, a, b) {
-            return false;
-        }
-        if self.n1 > self.n0 {
-            a >= self.t1 - 1e-9
-        } else {
-            b <= self.t0 + 1e-9
-        }
-    }
 }
 
 /// How the line between the two directions of a road is painted.
@@ -412,7 +396,8 @@ mod tests {
         let r = line.reversed();
         let e = r.end();
         assert!((e.p[0] - 1.0).abs() < 1e-9 && (e.p[1] - 2.0).abs() < 1e-9);
-        assert!(((e.theta - 0.3 - std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)).abs() < 1e-9);
+        let turn = (e.theta - 0.3 - std::f64::consts::PI).rem_euclid(std::f64::consts::TAU);
+        assert!(turn.min(std::f64::consts::TAU - turn) < 1e-9);
         let mid = line.pose(35.0);
         let rmid = r.pose(25.0);
         assert!((mid.p[0] - rmid.p[0]).abs() < 1e-9 && (mid.p[1] - rmid.p[1]).abs() < 1e-9);
@@ -441,6 +426,5 @@ mod tests {
         assert_eq!(shrink.lane_offset(2, 40.0), Some(1.5));
         assert_eq!(shrink.lane_offset(2, 41.0), None);
         assert!(shrink.exists_over(2, 0.0, 40.0) && !shrink.exists_over(2, 30.0, 50.0));
-        assert!(shrink.settled_over(2, 0.0, 10.0) && !shrink.settled_over(2, 0.0, 20.0));
     }
 }
