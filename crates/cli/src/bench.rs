@@ -16,6 +16,27 @@ pub enum BenchCommand {
         after_help = "Example:\n  bevgraph bench eval --samples 10000 --write-pairs bench-out/pairs"
     )]
     Eval(BenchEvalArgs),
+    /// Synthetic data generation speed: world, ground truth, rendering and JPEG encoding,
+    /// per stage on one thread and end to end on all threads (in memory: no disk).
+    #[command(after_help = "Example:\n  bevgraph bench synth --samples 200 --size 800x448")]
+    Synth(BenchSynthArgs),
+}
+
+/// Arguments of `bevgraph bench synth`.
+#[derive(Debug, Args)]
+pub struct BenchSynthArgs {
+    /// Samples to generate per measurement.
+    #[arg(long, default_value_t = 200)]
+    pub samples: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Image size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "800x448", value_parser = crate::synth_cmd::parse_size)]
+    pub size: (u32, u32),
+    /// Worker threads for the end-to-end run (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
 }
 
 /// Arguments of `bevgraph bench eval`.
@@ -49,6 +70,7 @@ pub struct BenchEvalArgs {
 pub fn run(cmd: &BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Eval(a) => bench_eval(a),
+        BenchCommand::Synth(a) => bench_synth(a),
     }
 }
 
@@ -139,5 +161,99 @@ fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
     if let Some(r) = &report {
         crate::out!("\n{r}");
     }
+    Ok(())
+}
+
+fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
+    use data::groundtruth::ground_truth;
+    use data::render::{RenderConfig, encode_jpeg, render};
+    use data::worldgen::{WorldConfig, generate_world, sample_rng};
+
+    let world_cfg = WorldConfig {
+        image_width: a.size.0,
+        image_height: a.size.1,
+        ..WorldConfig::default()
+    };
+    world_cfg
+        .validate()
+        .map_err(|e| anyhow::anyhow!("world config: {e}"))?;
+    let render_cfg = RenderConfig::default();
+    let roi = geom::Roi::default();
+    let classes = scene::ClassList::paper();
+    let fit = geom::Parametrisation::ChordLength;
+    let n = a.samples.max(1);
+
+    // Per stage, one thread.
+    let mut t = [0.0f64; 4];
+    let mut bytes = 0usize;
+    for i in 0..n {
+        let mut rng = sample_rng(a.seed, i as u64);
+        let s0 = Instant::now();
+        let (world, rig) = generate_world(&mut rng, &world_cfg);
+        let s1 = Instant::now();
+        let gt = ground_truth(&world, &rig, &roi, &classes, fit);
+        let s2 = Instant::now();
+        let img = render(&world, &rig, &render_cfg, &mut rng);
+        let s3 = Instant::now();
+        let jpeg = encode_jpeg(&img.image, 92).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let s4 = Instant::now();
+        bytes += jpeg.len() + gt.scene.lanes.len();
+        for (k, (x, y)) in [(s0, s1), (s1, s2), (s2, s3), (s3, s4)]
+            .into_iter()
+            .enumerate()
+        {
+            t[k] += (y - x).as_secs_f64();
+        }
+    }
+    let ms = |v: f64| 1000.0 * v / n as f64;
+    crate::outln!(
+        "synthetic data, {} x {}, {n} samples (seed {}), one thread:",
+        a.size.0,
+        a.size.1,
+        a.seed
+    );
+    crate::outln!(
+        "  world {:.2} ms  ground truth {:.2} ms  render {:.2} ms  JPEG {:.2} ms  = {:.2} ms per sample ({:.1} samples/s)",
+        ms(t[0]),
+        ms(t[1]),
+        ms(t[2]),
+        ms(t[3]),
+        ms(t.iter().sum()),
+        n as f64 / t.iter().sum::<f64>()
+    );
+
+    // End to end on all threads.
+    let threads = if a.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        a.threads
+    };
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let start = Instant::now();
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if i >= n {
+                        break;
+                    }
+                    let mut rng = sample_rng(a.seed, i as u64);
+                    let (world, rig) = generate_world(&mut rng, &world_cfg);
+                    let gt = ground_truth(&world, &rig, &roi, &classes, fit);
+                    let img = render(&world, &rig, &render_cfg, &mut rng);
+                    let jpeg = encode_jpeg(&img.image, 92).unwrap_or_default();
+                    std::hint::black_box((gt, jpeg));
+                }
+            });
+        }
+    });
+    let secs = start.elapsed().as_secs_f64();
+    crate::outln!(
+        "end to end, {threads} thread{}: {:.1} samples/s ({secs:.2} s for {n}; writing files not included)",
+        if threads == 1 { "" } else { "s" },
+        n as f64 / secs
+    );
+    std::hint::black_box(bytes);
     Ok(())
 }

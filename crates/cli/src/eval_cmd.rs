@@ -13,15 +13,20 @@ pub const EXAMPLES: &str = "\
 Examples:
   bevgraph eval --gt examples/eval/gt.jsonl --pred examples/eval/pred.jsonl
   bevgraph eval --gt gt.jsonl --pred pred.jsonl --json metrics.json
+  bevgraph eval --gt data/synth --split val --pred pred.jsonl
   bevgraph eval --gt gt.jsonl --pred pred.jsonl --protocol openlane-v2
   bevgraph eval --gt gt.jsonl --pred pred.jsonl --match l1 --empty-gt count";
 
 /// Arguments of `bevgraph eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// Ground-truth scenes: a JSON Lines file (one scene per line) or a JSON file.
-    #[arg(long, value_name = "FILE")]
+    /// Ground truth: a scene file (JSON Lines, one scene per line, or JSON) or a dataset
+    /// directory (with dataset.json and samples.jsonl; see --split).
+    #[arg(long, value_name = "FILE|DIR")]
     pub gt: PathBuf,
+    /// With a dataset directory as --gt: the split to evaluate (train, val or all).
+    #[arg(long, default_value = "val", value_parser = ["train", "val", "all"])]
+    pub split: String,
     /// Predicted scenes, paired with the ground truth by `token`.
     #[arg(long, value_name = "FILE")]
     pub pred: PathBuf,
@@ -89,13 +94,18 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     } else {
         ClassList::new(known)?
     };
-    let gt = read(&args.gt, SceneKind::GroundTruth, &classes)?.scenes;
+    let (gt, visibility) = if args.gt.is_dir() {
+        read_dataset(&args.gt, &args.split)?
+    } else {
+        let gt = read(&args.gt, SceneKind::GroundTruth, &classes)?.scenes;
+        let visibility = load_visibility(&args.gt, &gt)?;
+        (gt, visibility)
+    };
     let pred_read = read(&args.pred, SceneKind::Prediction, &classes)?;
     let pred = pred_read.scenes;
     if gt.is_empty() {
-        bail!("{}: no ground-truth scenes in the file", args.gt.display());
+        bail!("{}: no ground-truth scenes", args.gt.display());
     }
-    let visibility = load_visibility(&args.gt, &gt)?;
     let opts = EvalOptions {
         allow_missing: args.allow_missing,
         threads: args.threads,
@@ -140,6 +150,34 @@ fn read(path: &Path, kind: SceneKind, classes: &ClassList) -> Result<scene::Read
     Ok(outcome)
 }
 
+/// The GT scenes of a dataset directory in one split (or all), with their visibility masks.
+fn read_dataset(dir: &Path, split: &str) -> Result<(Vec<Scene>, Vec<Option<Mask>>)> {
+    let ds = data::dataset::Dataset::open(dir)?;
+    let counts = &ds.meta.counts;
+    let records: Vec<_> = ds
+        .samples
+        .iter()
+        .filter(|r| split == "all" || r.split.name() == split)
+        .collect();
+    if records.is_empty() {
+        bail!(
+            "{}: no samples in split {split:?} (the dataset has {} train, {} val, {} unassigned); use --split all|train|val",
+            dir.display(),
+            counts.train,
+            counts.val,
+            counts.unassigned
+        );
+    }
+    let masks = records
+        .iter()
+        .map(|r| ds.load_mask(r))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((
+        records.into_iter().map(|r| r.scene.clone()).collect(),
+        masks,
+    ))
+}
+
 /// One mask per GT scene when any scene names a visibility PNG (relative to the GT file).
 fn load_visibility(gt_path: &Path, gt: &[Scene]) -> Result<Vec<Option<Mask>>> {
     if gt.iter().all(|s| s.visibility.is_none()) {
@@ -150,28 +188,15 @@ fn load_visibility(gt_path: &Path, gt: &[Scene]) -> Result<Vec<Option<Mask>>> {
     gt.iter()
         .map(|s| match &s.visibility {
             None => Ok(None),
-            Some(rel) => read_mask(&base.join(rel), roi.rows(), roi.cols()).map(Some),
+            Some(rel) => {
+                let path = base.join(rel);
+                let bytes = std::fs::read(&path).with_context(|| {
+                    format!("{}: cannot read the visibility mask", path.display())
+                })?;
+                data::dataset::decode_mask_png(&bytes, roi.rows(), roi.cols())
+                    .map(Some)
+                    .map_err(|e| anyhow::anyhow!("{}: visibility mask: {e}", path.display()))
+            }
         })
         .collect()
-}
-
-/// A visibility PNG: `rows` x `cols`, 8-bit grey (or anything convertible), nonzero = visible.
-pub fn read_mask(path: &Path, rows: usize, cols: usize) -> Result<Mask> {
-    let img = image::ImageReader::open(path)
-        .with_context(|| format!("{}: cannot open the visibility mask", path.display()))?
-        .with_guessed_format()
-        .with_context(|| format!("{}: cannot read the visibility mask", path.display()))?
-        .decode()
-        .with_context(|| format!("{}: not a readable PNG visibility mask", path.display()))?
-        .into_luma8();
-    if img.width() as usize != cols || img.height() as usize != rows {
-        bail!(
-            "{}: visibility mask is {} x {} (width x height), expected {cols} x {rows}",
-            path.display(),
-            img.width(),
-            img.height()
-        );
-    }
-    let data = img.into_raw().into_iter().map(|v| (v != 0) as u8).collect();
-    Ok(Mask::from_vec(rows, cols, data)?)
 }

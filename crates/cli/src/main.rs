@@ -6,6 +6,7 @@
 
 mod bench;
 mod eval_cmd;
+mod synth_cmd;
 
 use std::process::ExitCode;
 
@@ -28,6 +29,10 @@ enum Command {
     /// Evaluate predicted scenes against ground truth (protocol stsu-v1 or openlane-v2).
     #[command(after_help = eval_cmd::EXAMPLES)]
     Eval(eval_cmd::EvalArgs),
+    /// Generate a synthetic dataset: road worlds rendered from a front camera, with exact
+    /// ground truth.
+    #[command(after_help = synth_cmd::EXAMPLES)]
+    Synth(synth_cmd::SynthArgs),
     /// Benchmarks of bevgraph's own components.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -38,6 +43,7 @@ fn main() -> ExitCode {
     init_logging(cli.verbose);
     let result = match cli.command {
         Command::Eval(args) => eval_cmd::run(&args),
+        Command::Synth(args) => synth_cmd::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     match result {

@@ -5,7 +5,7 @@
 //!
 //! | step | the reference code (nuScenes) | here |
 //! | --- | --- | --- |
-//! | lane points | map lanes and lane connectors discretised at 0.25 m | every [`MapLane`](crate::world::MapLane), resampled at equal steps of at most 0.25 m along its polyline (ends kept) |
+//! | lane points | map lanes and lane connectors discretised at 0.25 m | every [`MapLane`](crate::world::MapLane), each segment of its polyline cut into equal steps of at most 0.25 m (its points kept) |
 //! | near the ego | points with L1 distance `|dx| + |dy| < 100` m from the camera, in the map frame | the same test on the same points |
 //! | to the BEV frame | world → ego → camera, keep `(x, z)` | [`CameraRig::ground_to_bev`] (the same arithmetic, with the rotation computed once) |
 //! | cells | `round((p - [x_min, z_min]) / res)`, flipped up-down | [`Roi::cell_of`] (the same rounding and flip) |

@@ -131,10 +131,12 @@ pub(super) fn draw(
     }
 }
 
-/// A colour level as a byte (the cast saturates: below 0 is 0, above 255 is 255, NaN 0).
+/// A colour level as a byte, rounded to nearest: below 0 is 0, above 255 is 255, NaN 0.
+/// (Adding 1.5 * 2^23 leaves the rounded integer in the low mantissa bits: cheaper than
+/// the saturating float-to-int cast on baseline x86-64.)
 #[inline]
 pub(super) fn to_u8(v: f32) -> u8 {
-    v as u8
+    (v.clamp(0.0, 255.0) + 12_582_912.0).to_bits() as u8
 }
 
 impl Shader<'_> {
@@ -200,23 +202,26 @@ impl Shader<'_> {
             let mut alpha = 0f32;
             let wear = 0.85 + 0.15 * fine;
             for &id in ids {
-                let pr = &self.index.prims[id as usize];
-                if pr.group != group {
+                let g = &self.index.prim_geom[id as usize];
+                let rel = [p[0] - g.a[0], p[1] - g.a[1]];
+                let dist = g.dir[0] * rel[1] - g.dir[1] * rel[0];
+                let tau = rel[0] * g.dir[0] + rel[1] * g.dir[1];
+                let near = dist.abs() <= g.reach + reach_pad
+                    && tau >= -reach_pad
+                    && tau <= g.len + reach_pad;
+                if g.group != group {
                     if acc > 0.0 {
                         blend(&mut col, paint, acc.min(1.0) as f32 * alpha * wear);
                     }
-                    group = pr.group;
+                    group = g.group;
                     acc = 0.0;
-                    paint = pr.colour;
-                    alpha = pr.alpha;
                 }
-                let rel = [p[0] - pr.a[0], p[1] - pr.a[1]];
-                let tau = rel[0] * pr.dir[0] + rel[1] * pr.dir[1];
-                let dist = pr.dir[0] * rel[1] - pr.dir[1] * rel[0];
-                if dist.abs() > pr.reach + reach_pad || tau < -reach_pad || tau > pr.len + reach_pad
-                {
+                if !near {
                     continue;
                 }
+                let pr = &self.index.prims[id as usize];
+                paint = pr.colour;
+                alpha = pr.alpha;
                 let n = [-pr.dir[1], pr.dir[0]];
                 let fw_n = ((n[0] * fu[0] + n[1] * fu[1]).abs()
                     + (n[0] * fv[0] + n[1] * fv[1]).abs())
@@ -367,6 +372,24 @@ fn fast_atan2(y: f64, x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn to_u8_rounds_and_saturates() {
+        for (v, b) in [
+            (0.0, 0),
+            (0.49, 0),
+            (0.51, 1),
+            (254.6, 255),
+            (300.0, 255),
+            (-5.0, 0),
+        ] {
+            assert_eq!(to_u8(v), b, "{v}");
+        }
+        assert_eq!(to_u8(f32::NAN), 0);
+        for k in 0..=255u8 {
+            assert_eq!(to_u8(f32::from(k)), k);
+        }
+    }
 
     #[test]
     fn fast_atan2_is_close() {

@@ -43,6 +43,21 @@ pub(super) struct Prim {
     pub reach: f64,
 }
 
+/// The part of a [`Prim`] that the per-pixel rejection test reads, packed for the cache.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct PrimGeom {
+    /// Start point.
+    pub a: Point,
+    /// Unit direction.
+    pub dir: Point,
+    /// Length.
+    pub len: f64,
+    /// The largest `|band|`.
+    pub reach: f64,
+    /// Group id.
+    pub group: u32,
+}
+
 /// A periodic pattern along the arc length: paint on `[phase + k * period, phase + k * period
 /// + duty)`.
 #[derive(Clone, Copy, Debug)]
@@ -149,6 +164,8 @@ pub(super) struct GroundIndex {
     prim_ids: Vec<u32>,
     /// Paint primitives (markings and curbs).
     pub prims: Vec<Prim>,
+    /// Their geometry, packed (same indices).
+    pub prim_geom: Vec<PrimGeom>,
     shadow_ids: Vec<u32>,
     /// Shadows on the ground.
     pub shadows: Vec<Shadow>,
@@ -194,6 +211,7 @@ impl GroundIndex {
             edges: Vec::new(),
             prim_ids: Vec::new(),
             prims: Vec::new(),
+            prim_geom: Vec::new(),
             shadow_ids: Vec::new(),
             shadows: Vec::new(),
             background: world.background,
@@ -497,6 +515,16 @@ impl GroundIndex {
             }
             self.cells[c].prims = (start as u32, k as u32);
         }
+        self.prim_geom = prims
+            .iter()
+            .map(|p| PrimGeom {
+                a: p.a,
+                dir: p.dir,
+                len: p.len,
+                reach: p.reach,
+                group: p.group,
+            })
+            .collect();
         self.prims = prims;
     }
 

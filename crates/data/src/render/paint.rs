@@ -177,7 +177,7 @@ pub(super) fn curb_prims(
 }
 
 /// Tolerance of [`simplify`] (metres).
-const SIMPLIFY_TOLERANCE: f64 = 0.003;
+const SIMPLIFY_TOLERANCE: f64 = 0.01;
 /// The most input points one simplified segment spans.
 const SIMPLIFY_SPAN: usize = 64;
 

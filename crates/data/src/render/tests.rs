@@ -244,7 +244,12 @@ fn far_thin_paint_fades_but_keeps_its_integral() {
         width,
         yellow: false,
     };
-    let bare = render(&fixtures::empty(SurfaceKind::Asphalt), &rig, &cfg, &mut Rng::new(6));
+    let bare = render(
+        &fixtures::empty(SurfaceKind::Asphalt),
+        &rig,
+        &cfg,
+        &mut Rng::new(6),
+    );
     let excess_rows = |x: f64, width: f64| {
         let mut world = fixtures::empty(SurfaceKind::Asphalt);
         world.markings.push(across(x, width));
@@ -271,7 +276,7 @@ fn far_thin_paint_fades_but_keeps_its_integral() {
     let integral = far.iter().sum::<f64>() / full;
     assert!(max(&far) < 0.5 * full, "far peak {} vs {full}", max(&far));
     assert!(
-        integral > 0.6 * rows && integral < 1.4 * rows,
+        integral > 0.8 * rows && integral < 1.2 * rows,
         "far integral {integral} rows vs {rows}"
     );
 }

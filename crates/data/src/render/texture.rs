@@ -13,10 +13,12 @@ const SIZE_LOG2: u32 = 8;
 /// Side of level 0, texels.
 const SIZE: usize = 1 << SIZE_LOG2;
 
-/// The noise texture: `levels[l]` is `(SIZE >> l)²` values in `[-127, 127]` (standing for
-/// `[-1, 1]`), row-major; one byte a texel keeps level 0 (64 KiB) in the L2 cache.
+/// The noise texture: level `l` is `(SIZE >> l)²` values in `[-127, 127]` (standing for
+/// `[-1, 1]`), row-major, stored from `offsets[l]` in one array; one byte a texel keeps
+/// level 0 (64 KiB) in the L2 cache.
 pub(super) struct Texture {
-    levels: Vec<Vec<i8>>,
+    texels: Vec<i8>,
+    offsets: [usize; SIZE_LOG2 as usize + 1],
 }
 
 /// The process-wide texture (built on first use, about a millisecond, the same in every
@@ -74,11 +76,13 @@ impl Texture {
             levels.push(next);
             size = half;
         }
-        let levels = levels
-            .iter()
-            .map(|l| l.iter().map(|v| (v * 127.0).round() as i8).collect())
-            .collect();
-        Texture { levels }
+        let mut texels = Vec::with_capacity(SIZE * SIZE * 4 / 3 + 1);
+        let mut offsets = [0; SIZE_LOG2 as usize + 1];
+        for (l, level) in levels.iter().enumerate() {
+            offsets[l] = texels.len();
+            texels.extend(level.iter().map(|v| (v * 127.0).round() as i8));
+        }
+        Texture { texels, offsets }
     }
 
     /// The texture at world point `(x, y)` for a texel of `1 / inv_texel` metres, filtered
@@ -92,20 +96,35 @@ impl Texture {
         } else {
             ((ratio as u32).ilog2()).min(SIZE_LOG2)
         };
-        let scale = inv_texel / f64::from(1u32 << level);
-        let mask = (SIZE >> level) as i64 - 1;
-        let ix = floor_i64(x * scale) & mask;
-        let iy = floor_i64(y * scale) & mask;
-        let side = (SIZE >> level) as i64;
-        f32::from(self.levels[level as usize][(iy * side + ix) as usize]) * (1.0 / 127.0)
+        // Texel of level 0, then of the level (an arithmetic shift floors negatives too).
+        let mask = (SIZE as i64 >> level) - 1;
+        let ix = (floor_i64(x * inv_texel) >> level) & mask;
+        let iy = (floor_i64(y * inv_texel) >> level) & mask;
+        let at = self.offsets[level as usize] + ((iy << (SIZE_LOG2 - level)) + ix) as usize;
+        f32::from(self.texels[at]) * (1.0 / 127.0)
+    }
+
+    /// Level `l` (for tests).
+    #[cfg(test)]
+    fn level(&self, l: usize) -> &[i8] {
+        let end = self
+            .offsets
+            .get(l + 1)
+            .copied()
+            .unwrap_or(self.texels.len());
+        &self.texels[self.offsets[l]..end]
     }
 }
 
-/// `floor` as an integer without the libm call (for |x| < 2^63; NaN gives 0).
+/// `floor` as an integer for |x| < 2^50, without the libm call or the saturating cast
+/// (baseline x86-64 has no rounding instruction): adding 1.5 * 2^52 rounds x to the nearest
+/// integer and leaves it in the low mantissa bits; one step down where that rounded up.
+/// Garbage (but no panic) for larger or non-finite x.
 #[inline]
 pub(super) fn floor_i64(x: f64) -> i64 {
-    let i = x as i64;
-    if (i as f64) > x { i - 1 } else { i }
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    let r = ((x + MAGIC).to_bits() as i64).wrapping_sub(MAGIC.to_bits() as i64);
+    if (r as f64) > x { r - 1 } else { r }
 }
 
 fn smooth(t: f32) -> f32 {
@@ -123,10 +142,16 @@ mod tests {
     #[test]
     fn texture_is_centred_bounded_and_its_coarsest_level_is_the_mean() {
         let t = texture();
-        assert_eq!(t.levels.len(), SIZE_LOG2 as usize + 1);
-        assert!(t.levels[0].iter().all(|&v| v > -128));
-        assert!(t.levels[0].iter().any(|&v| v > 60) && t.levels[0].iter().any(|&v| v < -60));
-        assert_eq!(t.levels[SIZE_LOG2 as usize][0], 0);
+        assert_eq!(t.level(0).len(), SIZE * SIZE);
+        assert_eq!(t.level(SIZE_LOG2 as usize).len(), 1);
+        assert!(t.level(0).iter().all(|&v| v > -128));
+        assert!(t.level(0).iter().any(|&v| v > 60) && t.level(0).iter().any(|&v| v < -60));
+        assert_eq!(t.level(SIZE_LOG2 as usize)[0], 0);
+        // Coarser levels are the averages of finer ones.
+        let (l1, l2) = (t.level(1), t.level(2));
+        let avg =
+            (i32::from(l1[0]) + i32::from(l1[1]) + i32::from(l1[128]) + i32::from(l1[129])) / 4;
+        assert!((avg - i32::from(l2[0])).abs() <= 2);
         // Wraps: one tile apart is the same texel.
         let a = t.sample(0.35, 0.75, 10.0, 0.0);
         let b = t.sample(0.35 + 25.6, 0.75 - 25.6, 10.0, 0.0);
@@ -137,7 +162,21 @@ mod tests {
 
     #[test]
     fn floor_i64_is_floor() {
-        for x in [-2.5, -2.0, -0.1, 0.0, 0.1, 2.0, 2.9, -1e12 - 0.5] {
+        for x in [
+            -2.5,
+            -2.0,
+            -1.5,
+            -0.5,
+            -0.1,
+            0.0,
+            0.1,
+            0.5,
+            1.5,
+            2.0,
+            2.9,
+            -1e12 - 0.5,
+            3e14 + 0.5,
+        ] {
             assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
         }
     }

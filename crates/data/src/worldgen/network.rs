@@ -133,13 +133,14 @@ fn chain(
         }
         if curvy && chance(rng, cfg.curve_probability) {
             let r = rng.range(cfg.curve_radius[0], cfg.curve_radius[1]);
-            let mut ang = rng.range(10f64.to_radians(), 45f64.to_radians());
+            // At most 80 m of arc, so that wide arcs do not carry roads far off the map.
+            let ang = rng
+                .range(10f64.to_radians(), 45f64.to_radians())
+                .min(80.0 / r);
             let sign = if chance(rng, 0.5) { 1.0 } else { -1.0 };
             if (turned + sign * ang).abs() > 60f64.to_radians() {
-                ang = (60f64.to_radians() - turned.abs()).max(0.0);
-                if turned * sign > 0.0 {
-                    continue;
-                }
+                // Would turn too far one way: skip this piece.
+                continue;
             }
             let len = r * ang;
             pieces.push((len, sign / r));
@@ -161,8 +162,9 @@ fn chain(
     pieces
 }
 
-/// A taper on a side of `n` lanes at the mouth end, placed `[lo, hi]` metres into the road
-/// from `s_ref` (in the direction `dir`, +1 with `s`, -1 against), or none.
+/// With probability [`WorldConfig::taper_probability`], a taper over `[t_lo, t_lo + 25..45]`
+/// on a side with `n` lanes at its low-`s` end (`at_low_end`, else at its high end): the
+/// other end gets one lane more or less (within 1–4); otherwise a uniform side.
 fn maybe_taper(rng: &mut Rng, cfg: &WorldConfig, n: usize, at_low_end: bool, t_lo: f64) -> Side {
     if !chance(rng, cfg.taper_probability) {
         return Side::uniform(n);

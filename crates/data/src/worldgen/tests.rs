@@ -106,25 +106,31 @@ fn map_lanes_are_dense_linked_exactly_and_without_dead_ends() {
             sorted.sort_unstable();
             sorted.dedup();
             assert_eq!(sorted.len(), l.successors.len(), "duplicate successor");
-            // Lanes end only at the map boundary.
+            // Lanes end only at the map boundary (the reference line passes the boundary
+            // circle; a lane up to 4 lanes off it may end inside where the road meets the
+            // circle obliquely).
             if l.successors.is_empty() {
                 let r = last[0].hypot(last[1]);
                 assert!(
-                    r > cfg.map_radius - 1.0,
+                    r > cfg.map_radius - 16.0,
                     "seed {seed}: lane {i} dead-ends at r = {r}"
                 );
             }
-            // Map lanes are long enough to be seen (at least 8 m, bar connectors).
+            // Map lanes are long enough to be seen: road sections are at least 8 m along
+            // the reference line (less on the inside of a curve), and roads end near the
+            // boundary.
             if l.kind == LaneKind::Road {
                 let len: f64 = l.centerline.windows(2).map(|s| dist(s[0], s[1])).sum();
-                assert!(len > 7.9, "seed {seed}: lane {i} is {len} m");
+                assert!(len > 5.0, "seed {seed}: lane {i} is {len} m");
+                let r = l.centerline[0][0].hypot(l.centerline[0][1]);
+                assert!(r < cfg.map_radius + 100.0, "seed {seed}: lane {i} at {r} m");
             }
         }
         for (i, l) in w.lanes.iter().enumerate() {
             if !has_pred[i] {
                 let r = l.centerline[0][0].hypot(l.centerline[0][1]);
                 assert!(
-                    r > cfg.map_radius - 1.0,
+                    r > cfg.map_radius - 16.0,
                     "seed {seed}: lane {i} starts from nothing"
                 );
             }

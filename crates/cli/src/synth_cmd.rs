@@ -1,0 +1,213 @@
+//! `bevgraph synth`: the synthetic dataset — procedural road worlds, rendered from a front
+//! camera, with ground truth by SPEC §4, written in the one dataset format.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, anyhow, bail};
+use clap::Args;
+use data::dataset::{DatasetMeta, DatasetWriter, GeneratorMeta, Sample, split_for};
+use data::groundtruth::{GtStats, ground_truth, variety};
+use data::render::{RenderConfig, encode_jpeg, render};
+use data::worldgen::{GENERATOR_VERSION, WorldConfig, generate_world, sample_rng};
+use geom::{Parametrisation, Roi};
+use indicatif::{ProgressBar, ProgressStyle};
+use scene::ClassList;
+
+pub const EXAMPLES: &str = "\
+Examples:
+  bevgraph synth --out data/synth --samples 2000 --seed 1
+  bevgraph synth --out data/synth-val --samples 200 --seed 2 --split val=1.0
+  bevgraph synth --out /tmp/s --samples 16 --size 800x448 --threads 2";
+
+/// Arguments of `bevgraph synth`.
+#[derive(Debug, Args)]
+pub struct SynthArgs {
+    /// Output dataset directory (created; must not hold a dataset already).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Samples to generate.
+    #[arg(long, default_value_t = 1000)]
+    pub samples: usize,
+    /// Seed: the same seed, size and options give the same bytes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Image size, WIDTHxHEIGHT (the intrinsics are scaled to it).
+    #[arg(long, default_value = "800x448", value_parser = parse_size)]
+    pub size: (u32, u32),
+    /// Fraction of samples in the validation split, as `val=F` (spread evenly).
+    #[arg(long, default_value = "val=0.1", value_parser = parse_split)]
+    pub split: f64,
+    /// JPEG quality of the images (1-100).
+    #[arg(long, default_value_t = 92, value_parser = clap::value_parser!(u8).range(1..=100))]
+    pub quality: u8,
+    /// Worker threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Print the variety statistics of the generated ground truth at the end.
+    #[arg(long)]
+    pub stats: bool,
+}
+
+/// Parses `WIDTHxHEIGHT`.
+pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WIDTHxHEIGHT, e.g. 800x448, found {s:?}"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|&n| (16..=8192).contains(&n))
+    };
+    match (parse(w), parse(h)) {
+        (Some(w), Some(h)) => Ok((w, h)),
+        _ => Err(format!(
+            "expected WIDTHxHEIGHT with sides in 16..=8192, found {s:?}"
+        )),
+    }
+}
+
+fn parse_split(s: &str) -> Result<f64, String> {
+    let v = s
+        .strip_prefix("val=")
+        .ok_or_else(|| format!("expected val=FRACTION, e.g. val=0.1, found {s:?}"))?;
+    match v.parse::<f64>() {
+        Ok(f) if (0.0..=1.0).contains(&f) => Ok(f),
+        _ => Err(format!(
+            "expected a fraction in [0, 1] after val=, found {v:?}"
+        )),
+    }
+}
+
+/// One generated sample, ready to write.
+struct Produced {
+    sample: Sample,
+    jpeg: Vec<u8>,
+    visibility: geom::Mask,
+    stats: GtStats,
+}
+
+/// Generates the dataset.
+pub fn run(a: &SynthArgs) -> Result<()> {
+    let world_cfg = WorldConfig {
+        image_width: a.size.0,
+        image_height: a.size.1,
+        ..WorldConfig::default()
+    };
+    world_cfg
+        .validate()
+        .map_err(|e| anyhow!("world config: {e}"))?;
+    let render_cfg = RenderConfig::default();
+    let roi = Roi::default();
+    let classes = ClassList::paper();
+    let fit = Parametrisation::ChordLength;
+    let mut meta = DatasetMeta::new("synthetic", "synthetic", &roi, &classes, fit);
+    meta.seed = Some(a.seed);
+    meta.generator = Some(GeneratorMeta {
+        name: "bevgraph-worldgen".into(),
+        version: GENERATOR_VERSION,
+        config: serde_json::to_value(&world_cfg).context("serialising the world config")?,
+    });
+    let mut writer = DatasetWriter::create(&a.out, meta)?;
+
+    let threads = if a.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        a.threads
+    };
+    let bar = ProgressBar::new(a.samples as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} synth [{bar:30}] {pos}/{len} {per_sec} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let t0 = Instant::now();
+    let next = AtomicUsize::new(0);
+    let mut all_stats = Vec::with_capacity(a.samples);
+    let produce = |i: usize| -> Result<Produced> {
+        let mut rng = sample_rng(a.seed, i as u64);
+        let (world, rig) = generate_world(&mut rng, &world_cfg);
+        let gt = ground_truth(&world, &rig, &roi, &classes, fit);
+        let rendered = render(&world, &rig, &render_cfg, &mut rng);
+        let jpeg =
+            encode_jpeg(&rendered.image, a.quality).map_err(|e| anyhow!("sample {i}: {e}"))?;
+        let token = format!("synth-{:08}-{i:06}", a.seed);
+        let split = split_for(i as u64, a.split);
+        Ok(Produced {
+            sample: Sample::from_rig(token, split, &rig, world.left_hand_traffic, gt.scene),
+            jpeg,
+            visibility: gt.visibility,
+            stats: gt.stats,
+        })
+    };
+    let result: Result<()> = std::thread::scope(|s| {
+        let (tx, rx) = mpsc::sync_channel::<(usize, Result<Produced>)>(2 * threads);
+        for _ in 0..threads {
+            let tx = tx.clone();
+            let (next, produce) = (&next, &produce);
+            s.spawn(move || {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= a.samples {
+                        break;
+                    }
+                    if tx.send((i, produce(i))).is_err() {
+                        break; // the writer stopped
+                    }
+                }
+            });
+        }
+        drop(tx);
+        // Write in index order, whatever order the workers finish in.
+        let mut pending = BTreeMap::new();
+        let mut want = 0;
+        for (i, p) in rx {
+            pending.insert(i, p);
+            while let Some(p) = pending.remove(&want) {
+                let p = match p {
+                    Ok(p) => p,
+                    Err(e) => {
+                        next.store(a.samples, Ordering::Relaxed);
+                        return Err(e);
+                    }
+                };
+                if let Err(e) = writer.add(p.sample, &p.jpeg, Some(&p.visibility)) {
+                    next.store(a.samples, Ordering::Relaxed);
+                    return Err(e.into());
+                }
+                all_stats.push(p.stats);
+                want += 1;
+                bar.inc(1);
+            }
+        }
+        Ok(())
+    });
+    bar.finish_and_clear();
+    result?;
+    if all_stats.len() != a.samples {
+        bail!(
+            "only {} of {} samples were produced",
+            all_stats.len(),
+            a.samples
+        );
+    }
+    let meta = writer.finish()?;
+    let secs = t0.elapsed().as_secs_f64();
+    crate::outln!(
+        "wrote {} samples ({} train, {} val) to {} in {secs:.1} s: {:.1} samples/s on {threads} thread{}",
+        a.samples,
+        meta.counts.train,
+        meta.counts.val,
+        a.out.display(),
+        a.samples as f64 / secs.max(1e-9),
+        if threads == 1 { "" } else { "s" }
+    );
+    if a.stats {
+        crate::outln!("\n{}", variety(&all_stats));
+    }
+    Ok(())
+}
