@@ -15,7 +15,8 @@ import json
 import sys
 
 
-def flatten_ours(r):
+def flatten_common(r):
+    """The lane and connectivity values, laid out the same in both reports."""
     out = {"skipped_no_gt": r["skipped_no_gt"]}
     lanes = r.get("lanes", {})
     for k in ("m_precision", "m_recall", "m_f", "detection", "matched_gt", "unmatched_gt"):
@@ -32,6 +33,13 @@ def flatten_ours(r):
         for c, v in obj["iou"].items():
             out[f"objects.iou.{c}"] = v
         out["objects.miou"] = obj["miou"]
+    return out
+
+
+def flatten_ours(r):
+    out = flatten_common(r)
+    obj = r.get("objects")
+    if obj:
         inst = obj["instance"]
         for i, t in enumerate(inst["thresholds"]):
             out[f"instance.precision@{t}"] = inst["precision"][i]
@@ -43,22 +51,9 @@ def flatten_ours(r):
 
 
 def flatten_reference(r):
-    out = {"skipped_no_gt": r["skipped_no_gt"]}
-    lanes = r.get("lanes", {})
-    for k in ("m_precision", "m_recall", "m_f", "detection", "matched_gt", "unmatched_gt"):
-        if k in lanes:
-            out[f"lanes.{k}"] = lanes[k]
-    for k in ("precision", "recall", "tp", "fp", "fn"):
-        for i, v in enumerate(lanes.get(k, [])):
-            out[f"lanes.{k}[{i}]"] = v
-    for k, v in r.get("connectivity", {}).items():
-        if isinstance(v, (int, float)):
-            out[f"connectivity.{k}"] = v
+    out = flatten_common(r)
     obj = r.get("objects")
     if obj:
-        for c, v in obj["iou"].items():
-            out[f"objects.iou.{c}"] = v
-        out["objects.miou"] = obj["miou"]
         inst = obj["instance"]
         for key, v in inst.items():
             if key.startswith(("precision@", "recall@")):
