@@ -7,6 +7,7 @@
 mod bench;
 mod eval_cmd;
 mod synth_cmd;
+mod viz_cmd;
 
 use std::process::ExitCode;
 
@@ -33,6 +34,10 @@ enum Command {
     /// ground truth.
     #[command(after_help = synth_cmd::EXAMPLES)]
     Synth(synth_cmd::SynthArgs),
+    /// Draw scenes: the BEV of predictions (junctions merged) beside the ground truth, and
+    /// the camera image with the scene projected onto it.
+    #[command(after_help = viz_cmd::EXAMPLES)]
+    Viz(viz_cmd::VizArgs),
     /// Benchmarks of bevgraph's own components.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -44,6 +49,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Synth(args) => synth_cmd::run(&args),
+        Command::Viz(args) => viz_cmd::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     match result {

@@ -2,18 +2,21 @@
 //! camera, with ground truth by SPEC §4, written in the one dataset format.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::mpsc;
+use std::sync::{Mutex, mpsc};
 use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
-use data::dataset::{DatasetMeta, DatasetWriter, GeneratorMeta, Sample, split_for};
+use data::dataset::{
+    Dataset, DatasetMeta, DatasetWriter, GeneratorMeta, Sample, SampleRecord, split_for,
+};
 use data::groundtruth::{GtStats, ground_truth, variety};
 use data::render::{RenderConfig, encode_jpeg, render};
 use data::worldgen::{GENERATOR_VERSION, WorldConfig, generate_world, sample_rng};
 use geom::{Parametrisation, Roi};
+use image::RgbImage;
 use indicatif::{ProgressBar, ProgressStyle};
 use scene::ClassList;
 
@@ -21,7 +24,13 @@ pub const EXAMPLES: &str = "\
 Examples:
   bevgraph synth --out data/synth --samples 2000 --seed 1
   bevgraph synth --out data/synth-val --samples 200 --seed 2 --split val=1.0
-  bevgraph synth --out /tmp/s --samples 16 --size 800x448 --threads 2";
+  bevgraph synth --out /tmp/s --samples 16 --size 800x448 --threads 2
+  bevgraph synth --out /tmp/s --samples 16 --seed 3 --preview /tmp/s/preview
+
+--preview DIR writes DIR/<token>.png for the first --preview-count samples (the camera
+image with the ground-truth lanes projected onto it, beside the BEV of the ground truth
+with its visibility mask; green dots mark lane starts, red dots lane ends) and
+DIR/grid.png (the first 16 in a 4 x 4 grid), all read back from the written dataset.";
 
 /// Arguments of `bevgraph synth`.
 #[derive(Debug, Args)]
@@ -50,6 +59,13 @@ pub struct SynthArgs {
     /// Print the variety statistics of the generated ground truth at the end.
     #[arg(long)]
     pub stats: bool,
+    /// After writing the dataset, write previews of its first samples into DIR (created if
+    /// missing): <token>.png per sample and grid.png.
+    #[arg(long, value_name = "DIR")]
+    pub preview: Option<PathBuf>,
+    /// How many samples --preview draws (the first N).
+    #[arg(long, value_name = "N", default_value_t = 16, requires = "preview")]
+    pub preview_count: usize,
 }
 
 /// Parses `WIDTHxHEIGHT`.
@@ -113,6 +129,10 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         config: serde_json::to_value(&world_cfg).context("serialising the world config")?,
     });
     let mut writer = DatasetWriter::create(&a.out, meta)?;
+    if let Some(dir) = &a.preview {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create the preview directory", dir.display()))?;
+    }
 
     let threads = if a.threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -206,8 +226,87 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         a.samples as f64 / secs.max(1e-9),
         if threads == 1 { "" } else { "s" }
     );
+    if let Some(dir) = &a.preview {
+        match write_previews(&a.out, dir, a.preview_count, threads)? {
+            0 => crate::outln!("wrote no previews (--preview-count 0)"),
+            n => crate::outln!(
+                "wrote {n} preview{} and grid.png to {}",
+                if n == 1 { "" } else { "s" },
+                dir.display()
+            ),
+        }
+    }
     if a.stats {
         crate::outln!("\n{}", variety(&all_stats));
     }
     Ok(())
+}
+
+/// Samples in the preview grid, and its columns.
+const GRID_SAMPLES: usize = 16;
+const GRID_COLUMNS: usize = 4;
+/// Width of one preview in the grid (pixels).
+const GRID_CELL_WIDTH: u32 = 480;
+
+/// Reads the dataset in `dataset_dir` back and writes the previews of its first `count`
+/// samples into `dir` (`<token>.png`) and the grid of the first [`GRID_SAMPLES`]
+/// (`grid.png`, when there is at least one). Returns the number of previews.
+fn write_previews(dataset_dir: &Path, dir: &Path, count: usize, threads: usize) -> Result<usize> {
+    let ds = Dataset::open(dataset_dir).with_context(|| {
+        format!(
+            "reading back the dataset {} for the previews",
+            dataset_dir.display()
+        )
+    })?;
+    let records = &ds.samples[..count.min(ds.samples.len())];
+    let first: Mutex<Vec<Option<RgbImage>>> =
+        Mutex::new(vec![None; GRID_SAMPLES.min(records.len())]);
+    let next = AtomicUsize::new(0);
+    let one = |i: usize, record: &SampleRecord| -> Result<()> {
+        let preview = crate::viz_cmd::sample_preview(&ds, record)
+            .with_context(|| format!("preview of sample {:?}", record.token))?;
+        let path = dir.join(format!("{}.png", crate::viz_cmd::file_stem(&record.token)));
+        crate::viz_cmd::write_png(&path, &preview)?;
+        if i < GRID_SAMPLES {
+            let mut first = first
+                .lock()
+                .map_err(|_| anyhow!("a preview worker panicked"))?;
+            first[i] = Some(preview);
+        }
+        Ok(())
+    };
+    let work = || -> Result<()> {
+        loop {
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            let Some(record) = records.get(i) else {
+                return Ok(());
+            };
+            if let Err(e) = one(i, record) {
+                next.store(records.len(), Ordering::Relaxed); // the others stop too
+                return Err(e);
+            }
+        }
+    };
+    std::thread::scope(|s| {
+        let workers = threads.clamp(1, records.len().max(1));
+        let handles: Vec<_> = (0..workers).map(|_| s.spawn(work)).collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow!("a preview worker panicked")))
+            })
+            .collect::<Result<Vec<()>>>()
+    })?;
+    let first: Vec<RgbImage> = first
+        .into_inner()
+        .map_err(|_| anyhow!("a preview worker panicked"))?
+        .into_iter()
+        .flatten()
+        .collect();
+    if !first.is_empty() {
+        let grid = viz::grid(&first, GRID_COLUMNS, GRID_CELL_WIDTH);
+        crate::viz_cmd::write_png(&dir.join("grid.png"), &grid)?;
+    }
+    Ok(records.len())
 }

@@ -1,1 +1,69 @@
-//! placeholder
+//! The STSU network (Can et al., ICCV 2021; SPEC §6) in burn: one front-camera image to
+//! a BEV lane graph and objects.
+//!
+//! ```text
+//! images [B,3,H,W] ─ backbone ─ DeepLab head (ASPP, stride 16) ─ input_proj ─┐
+//! intrinsics, camera height ─ positional encoding (image | BEV | split) ─────┤
+//!                                                                    transformer
+//! traffic side ─ query set (100 centerline + 100 object queries) ─────────────┘
+//!         ├─ lane branch: detection, control points, association features, N x N classifier
+//!         └─ object branch: class (+ no object), 5 box parameters
+//! StsuOutput ─ PostProcess ─ scene::Scene per sample
+//! ```
+//!
+//! - [`backbone`]: ResNet-18/34/50 and MobileNetV2 with torchvision's parameter names,
+//!   output stride 16 or 8;
+//! - [`head`]: ASPP and the DeepLab head;
+//! - [`position`]: the image, BEV and split positional encodings;
+//! - [`transformer`]: DETR's post-norm encoder / decoder, positions added in every layer;
+//! - [`heads`]: the lane and object MLPs;
+//! - [`Stsu`], [`StsuConfig`] (presets `tiny`, `small`, `large`), [`StsuInput`],
+//!   the typed outputs [`LaneOutput`], [`ObjectOutput`], [`StsuOutput`];
+//! - [`PostProcess`]: outputs to scenes, with [`BoxParams`] the box convention.
+//!
+//! This crate holds burn modules and the post-processing only: no losses (crate `train`)
+//! and no file IO (configs save and load through burn's `Config`).
+//!
+//! # Example
+//!
+//! ```
+//! use burn::prelude::*;
+//! use model::{SampleCamera, StsuConfig, StsuInput};
+//!
+//! let device = Device::flex();
+//! device.seed(0);
+//! let cfg = StsuConfig::tiny();
+//! let net = cfg.init(&device);
+//! let [h, w] = cfg.input_size;
+//! let images = Tensor::<4>::ones([1, 3, h, w], &device) * 0.5;
+//! let camera = geom::Pinhole { fx: 1266.0, fy: 1266.0, cx: 816.0, cy: 491.0, width: 1600, height: 900 };
+//! let input = StsuInput::new(images, &[SampleCamera { camera, height: 1.5, left_hand_traffic: false }]);
+//! let out = net.forward(input);
+//! assert_eq!(out.lanes.assoc_logits.dims(), [1, 8, 8]);
+//!
+//! let scenes = cfg.postprocess()?.forward(&out, &["sample-0"]);
+//! let classes = cfg.class_list()?;
+//! scene::validate(&scenes[0], &scene::ReadOptions::prediction(&classes))?;
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+pub mod backbone;
+mod boxes;
+mod config;
+pub mod head;
+pub mod heads;
+mod input;
+mod output;
+mod params;
+pub mod position;
+mod postprocess;
+mod stsu;
+pub mod transformer;
+
+pub use boxes::BoxParams;
+pub use config::{ConfigError, PRESETS, StsuConfig};
+pub use input::{SampleCamera, StsuInput};
+pub use output::{LaneOutput, ObjectOutput, StsuOutput};
+pub use params::num_trainable_params;
+pub use postprocess::{MIN_BOX_SIDE, PostProcess, PostProcessConfig};
+pub use stsu::Stsu;

@@ -3,7 +3,7 @@
 
 use image::{RgbImage, RgbaImage};
 use tiny_skia::{
-    Color, FillRule, LineCap, LineJoin, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform,
+    Color, FillRule, LineCap, LineJoin, Paint, PathBuilder, Pixmap, Stroke, Transform,
 };
 
 use crate::palette::Rgb;
@@ -22,10 +22,11 @@ fn paint(colour: Rgb, alpha: u8) -> Paint<'static> {
 }
 
 impl Canvas {
-    /// A canvas filled with an opaque colour. Sizes are clamped to at least 1 x 1.
+    /// A canvas filled with an opaque colour. Sizes are clamped to `1..=MAX_SIDE`.
     pub fn new(width: u32, height: u32, background: Rgb) -> Canvas {
-        let mut pixmap = Pixmap::new(width.max(1), height.max(1))
-            .unwrap_or_else(|| unreachable_pixmap(width, height));
+        let (width, height) = (width.clamp(1, MAX_SIDE), height.clamp(1, MAX_SIDE));
+        let mut pixmap =
+            Pixmap::new(width, height).unwrap_or_else(|| unreachable_pixmap(width, height));
         pixmap.fill(Color::from_rgba8(
             background[0],
             background[1],
@@ -73,7 +74,10 @@ impl Canvas {
     pub fn polyline(&mut self, points: &[[f32; 2]], colour: Rgb, alpha: u8, width: f32) {
         let mut pb = PathBuilder::new();
         let mut started = false;
-        for p in points.iter().filter(|p| p[0].is_finite() && p[1].is_finite()) {
+        for p in points
+            .iter()
+            .filter(|p| p[0].is_finite() && p[1].is_finite())
+        {
             if started {
                 pb.line_to(p[0], p[1]);
             } else {
@@ -106,7 +110,10 @@ impl Canvas {
         line_alpha: u8,
         width: f32,
     ) {
-        if points.iter().any(|p| !(p[0].is_finite() && p[1].is_finite())) {
+        if points
+            .iter()
+            .any(|p| !(p[0].is_finite() && p[1].is_finite()))
+        {
             return;
         }
         let mut pb = PathBuilder::new();
@@ -160,14 +167,6 @@ impl Canvas {
         }
     }
 
-    /// A filled axis-aligned rectangle.
-    pub fn rect(&mut self, x: f32, y: f32, w: f32, h: f32, colour: Rgb, alpha: u8) {
-        if let Some(r) = Rect::from_xywh(x, y, w, h) {
-            self.pixmap
-                .fill_rect(r, &paint(colour, alpha), Transform::identity(), None);
-        }
-    }
-
     /// The picture as straight-alpha RGBA.
     pub fn into_rgba(self) -> RgbaImage {
         let (w, h) = (self.pixmap.width(), self.pixmap.height());
@@ -191,8 +190,11 @@ impl Canvas {
     }
 }
 
-/// tiny-skia refuses only zero sizes and sizes whose byte count overflows; the first is
-/// excluded by the caller, the second is an allocation failure anyway.
+/// The largest side of a canvas, in pixels.
+pub(crate) const MAX_SIDE: u32 = 16384;
+
+/// tiny-skia refuses only zero sizes and sizes whose byte count overflows `i32`; both are
+/// excluded by the clamp in [`Canvas::new`].
 fn unreachable_pixmap(width: u32, height: u32) -> Pixmap {
     panic!("cannot allocate a {width} x {height} picture")
 }

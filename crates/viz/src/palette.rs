@@ -31,7 +31,7 @@ pub const EGO: Rgb = [235, 235, 235];
 pub const PANEL_BACKGROUND: Rgb = [12, 12, 16];
 
 /// Distinct lane colours; lane `i` gets `LANES[i % LANES.len()]`.
-pub const LANES: [Rgb; 8] = [
+pub const LANES: [Rgb; 12] = [
     [86, 180, 233],  // sky blue
     [230, 159, 0],   // orange
     [204, 121, 167], // pink
@@ -40,6 +40,10 @@ pub const LANES: [Rgb; 8] = [
     [0, 190, 200],   // teal
     [225, 225, 225], // light grey
     [255, 150, 90],  // apricot
+    [70, 110, 255],  // royal blue
+    [230, 70, 255],  // magenta
+    [190, 170, 90],  // khaki
+    [255, 200, 220], // blush
 ];
 
 /// The colour of lane `index` in the per-lane palette.
@@ -65,7 +69,11 @@ pub fn class(name: &str) -> Rgb {
                 (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
             });
             let [r, g, b] = LANES[(hash % LANES.len() as u64) as usize];
-            [r.saturating_add(20), g.saturating_add(20), b.saturating_add(20)]
+            [
+                r.saturating_add(20),
+                g.saturating_add(20),
+                b.saturating_add(20),
+            ]
         }
     }
 }

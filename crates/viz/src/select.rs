@@ -146,7 +146,9 @@ pub(crate) fn select<'a>(scene: &'a Scene, sel: &Selection) -> Selected<'a> {
         .objects
         .iter()
         .filter(|o| {
-            keep_score(o.score, |s| sel.object_score_at_least.is_none_or(|t| s >= t))
+            keep_score(o.score, |s| {
+                sel.object_score_at_least.is_none_or(|t| s >= t)
+            })
         })
         .collect();
     Selected {
@@ -161,7 +163,11 @@ pub(crate) fn lane_alpha(score: Option<f64>) -> u8 {
     match score {
         None => 255,
         Some(s) => {
-            let s = if s.is_finite() { s.clamp(0.0, 1.0) } else { 0.0 };
+            let s = if s.is_finite() {
+                s.clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             (255.0 * (0.25 + 0.75 * s)).round() as u8
         }
     }

@@ -1,0 +1,140 @@
+//! Convolution + batch norm + activation, the unit every backbone is made of.
+
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+use burn::prelude::*;
+use burn::tensor::activation::{relu, relu6};
+
+/// The activation after the batch norm of a [`ConvBnAct`].
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum Activation {
+    /// `max(x, 0)` (ResNet, ASPP).
+    Relu,
+    /// `min(max(x, 0), 6)` (MobileNetV2).
+    Relu6,
+    /// No activation (the projection convolutions of MobileNetV2).
+    Identity,
+}
+
+/// Configuration of a [`ConvBnAct`]: a bias-free `k x k` convolution with "same"-style
+/// padding `dilation * (k - 1) / 2`, a batch norm and an activation.
+#[derive(Config, Debug)]
+pub struct ConvBnActConfig {
+    /// Input channels.
+    pub in_channels: usize,
+    /// Output channels.
+    pub out_channels: usize,
+    /// Square kernel size (odd).
+    pub kernel_size: usize,
+    /// Stride of the convolution.
+    #[config(default = 1)]
+    pub stride: usize,
+    /// Dilation (atrous rate) of the convolution.
+    #[config(default = 1)]
+    pub dilation: usize,
+    /// Convolution groups (`in_channels` for a depthwise convolution).
+    #[config(default = 1)]
+    pub groups: usize,
+    /// The activation after the batch norm.
+    #[config(default = "Activation::Relu")]
+    pub activation: Activation,
+}
+
+/// A bias-free convolution, a batch norm and an activation.
+///
+/// Parameter paths: `conv.weight`, `bn.{gamma, beta, running_mean, running_var}`
+/// (torchvision's `Conv2dNormActivation` calls them `0.weight` and `1.*`).
+#[derive(Module, Debug)]
+pub struct ConvBnAct {
+    /// The convolution (no bias).
+    pub conv: Conv2d,
+    /// The batch norm.
+    pub bn: BatchNorm,
+    /// The activation after the batch norm (a constant, not a parameter).
+    #[module(skip)]
+    pub activation: Activation,
+}
+
+impl ConvBnActConfig {
+    /// Builds the block on `device`.
+    pub fn init(&self, device: &Device) -> ConvBnAct {
+        let pad = self.dilation * (self.kernel_size - 1) / 2;
+        ConvBnAct {
+            conv: Conv2dConfig::new(
+                [self.in_channels, self.out_channels],
+                [self.kernel_size, self.kernel_size],
+            )
+            .with_stride([self.stride, self.stride])
+            .with_dilation([self.dilation, self.dilation])
+            .with_groups(self.groups)
+            .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+            .with_bias(false)
+            .init(device),
+            bn: BatchNormConfig::new(self.out_channels).init(device),
+            activation: self.activation,
+        }
+    }
+}
+
+impl ConvBnAct {
+    /// # Shapes
+    /// - `x`: `[B, in_channels, H, W]`
+    /// - returns `[B, out_channels, ceil(H / stride), ceil(W / stride)]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let y = self.bn.forward(self.conv.forward(x));
+        match self.activation {
+            Activation::Relu => relu(y),
+            Activation::Relu6 => relu6(y),
+            Activation::Identity => y,
+        }
+    }
+}
+
+/// A bias-free `k x k` convolution with padding `dilation * (k - 1) / 2`.
+pub(crate) fn conv(
+    [cin, cout]: [usize; 2],
+    kernel: usize,
+    stride: usize,
+    dilation: usize,
+    device: &Device,
+) -> Conv2d {
+    let pad = dilation * (kernel - 1) / 2;
+    Conv2dConfig::new([cin, cout], [kernel, kernel])
+        .with_stride([stride, stride])
+        .with_dilation([dilation, dilation])
+        .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+        .with_bias(false)
+        .init(device)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shapes_and_activations() {
+        let dev = Device::flex();
+        dev.seed(1);
+        let x = Tensor::<4>::random(
+            [2, 4, 9, 10],
+            burn::tensor::Distribution::Normal(0.0, 3.0),
+            &dev,
+        );
+        let down = ConvBnActConfig::new(4, 6, 3).with_stride(2).init(&dev);
+        assert_eq!(down.forward(x.clone()).dims(), [2, 6, 5, 5]);
+        let atrous = ConvBnActConfig::new(4, 6, 3).with_dilation(4).init(&dev);
+        assert_eq!(atrous.forward(x.clone()).dims(), [2, 6, 9, 10]);
+        let r6 = ConvBnActConfig::new(4, 4, 3)
+            .with_groups(4)
+            .with_activation(Activation::Relu6)
+            .init(&dev);
+        let y = r6.forward(x.clone() * 100.0);
+        let max = y.clone().max().into_scalar::<f32>();
+        let min = y.min().into_scalar::<f32>();
+        assert!(max <= 6.0 && min >= 0.0, "relu6 range: {min}..{max}");
+        let id = ConvBnActConfig::new(4, 4, 1)
+            .with_activation(Activation::Identity)
+            .init(&dev);
+        assert!(id.forward(x).min().into_scalar::<f32>() < 0.0);
+    }
+}

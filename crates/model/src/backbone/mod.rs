@@ -1,0 +1,119 @@
+//! Image backbones: ResNet-18/34/50 and MobileNetV2, dilated to output stride 16 or 8.
+//!
+//! Every backbone returns [`BackboneFeatures`]: the stride-4 low-level map (what a
+//! DeepLab v3+ decoder or the refinement net takes as a skip connection) and the deep map
+//! at the output stride, which the ASPP head ([`crate::head`]) turns into the transformer's
+//! input.
+//!
+//! # Parameter names
+//!
+//! Paths follow torchvision's state-dict keys so that a torchvision checkpoint loads with
+//! burn-store's `PytorchStore` and a few key remappings; what burn's naming forces to differ:
+//!
+//! | torchvision key | burn path |
+//! |---|---|
+//! | `bn1.weight`, `bn1.bias` (any batch norm) | `bn1.gamma`, `bn1.beta` (the PyTorch adapter maps them) |
+//! | `layerN.i.downsample.0.` / `.1.` | `layerN.i.downsample.conv.` / `.bn.` |
+//! | `features.0.0.` / `features.0.1.` | `features.0.conv.` / `features.0.bn.` |
+//! | `features.1.conv.{0.0, 0.1, 1, 2}.` | `features.1.{dw.conv, dw.bn, project, bn}.` |
+//! | `features.N.conv.{0.0, 0.1, 1.0, 1.1, 2, 3}.`, N = 2..=17 | `features.N.{expand.conv, expand.bn, dw.conv, dw.bn, project, bn}.` |
+//! | `fc.*`, `features.18.*`, `classifier.*`, `*.num_batches_tracked` | not in the model (unused keys) |
+//!
+//! Enum modules ([`ResBlock`], [`MobileNetLayer`], [`Backbone`]) add their variant name to
+//! burn's own paths; the PyTorch reader skips these segments by default.
+
+mod basic_block;
+mod bottleneck;
+mod conv_bn;
+mod downsample;
+mod inverted_residual;
+mod mobilenet_v2;
+mod resnet;
+
+pub use basic_block::{BasicBlock, BasicBlockConfig};
+pub use bottleneck::{Bottleneck, BottleneckConfig};
+pub use conv_bn::{Activation, ConvBnAct, ConvBnActConfig};
+pub use downsample::{Downsample, DownsampleConfig};
+pub use inverted_residual::{InvertedResidual, InvertedResidualConfig};
+pub use mobilenet_v2::{MobileNetLayer, MobileNetV2, MobileNetV2Config};
+pub use resnet::{BlockKind, ResBlock, ResNet, ResNetConfig};
+
+use burn::prelude::*;
+
+/// What a backbone returns.
+#[derive(Clone, Debug)]
+pub struct BackboneFeatures {
+    /// The stride-4 map: `[B, low_level_channels, H / 4, W / 4]`.
+    pub low_level: Tensor<4>,
+    /// The deep map at the output stride: `[B, out_channels, H / os, W / os]`.
+    pub out: Tensor<4>,
+}
+
+/// Which backbone, with its settings.
+#[derive(Config, Debug)]
+pub enum BackboneConfig {
+    /// A ResNet ([`ResNetConfig::resnet18`], `resnet34`, `resnet50`, or a custom one).
+    ResNet(ResNetConfig),
+    /// MobileNetV2 (inverted residuals; width 1.0 is torchvision's).
+    MobileNetV2(MobileNetV2Config),
+}
+
+impl BackboneConfig {
+    /// Channels of [`BackboneFeatures::out`].
+    pub fn out_channels(&self) -> usize {
+        match self {
+            BackboneConfig::ResNet(c) => c.out_channels(),
+            BackboneConfig::MobileNetV2(c) => c.out_channels(),
+        }
+    }
+
+    /// Channels of [`BackboneFeatures::low_level`].
+    pub fn low_level_channels(&self) -> usize {
+        match self {
+            BackboneConfig::ResNet(c) => c.low_level_channels(),
+            BackboneConfig::MobileNetV2(c) => c.low_level_channels(),
+        }
+    }
+
+    /// The output stride of [`BackboneFeatures::out`] (8 or 16).
+    pub fn output_stride(&self) -> usize {
+        match self {
+            BackboneConfig::ResNet(c) => c.output_stride,
+            BackboneConfig::MobileNetV2(c) => c.output_stride,
+        }
+    }
+
+    /// Builds the backbone on `device`.
+    ///
+    /// # Panics
+    /// On an invalid setting (see [`crate::StsuConfig::validate`]).
+    pub fn init(&self, device: &Device) -> Backbone {
+        match self {
+            BackboneConfig::ResNet(c) => Backbone::ResNet(c.init(device)),
+            BackboneConfig::MobileNetV2(c) => Backbone::MobileNetV2(c.init(device)),
+        }
+    }
+}
+
+/// A backbone of either family.
+// A few instances per network, built once: boxing the variants would buy nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Module, Debug)]
+pub enum Backbone {
+    /// ResNet-18/34/50.
+    ResNet(ResNet),
+    /// MobileNetV2.
+    MobileNetV2(MobileNetV2),
+}
+
+impl Backbone {
+    /// # Shapes
+    /// - `x`: `[B, 3, H, W]` (normalised RGB)
+    /// - returns the stride-4 and the output-stride maps (see [`BackboneFeatures`])
+    pub fn forward(&self, x: Tensor<4>) -> BackboneFeatures {
+        match self {
+            Backbone::ResNet(n) => n.forward(x),
+            Backbone::MobileNetV2(n) => n.forward(x),
+        }
+    }
+}

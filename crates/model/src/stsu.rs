@@ -1,0 +1,188 @@
+//! The STSU network: backbone, DeepLab head, positional encoding, transformer and the lane
+//! and object branches (SPEC §6).
+
+use burn::nn::conv::Conv2d;
+use burn::nn::{Embedding, EmbeddingConfig};
+use burn::prelude::*;
+
+use crate::backbone::Backbone;
+use crate::config::StsuConfig;
+use crate::head::DeepLabHead;
+use crate::heads::{LaneHead, ObjectHead};
+use crate::input::StsuInput;
+use crate::output::{LaneOutput, ObjectOutput, StsuOutput};
+use crate::position::PositionEncoding;
+use crate::transformer::Transformer;
+
+/// The network of the paper: one image to centerline and object proposals.
+///
+/// `images -> normalise -> backbone -> DeepLab head (stride 16) -> input_proj (1x1 to
+/// d_model) -> tokens + positional encoding -> transformer (encoder, decoder over the
+/// concatenated centerline and object queries of the sample's traffic side) -> per decoder
+/// layer: lane heads on the first `num_lane_queries` outputs, object heads on the rest`.
+///
+/// Build it with [`StsuConfig::init`]. Field names follow DETR and the reference code
+/// (`input_proj`, `query_embed`, `left_query_embed`, `object_embed`, `left_object_embed`).
+#[derive(Module, Debug)]
+pub struct Stsu {
+    /// Image backbone.
+    pub backbone: Backbone,
+    /// ASPP, brought to stride 16.
+    pub head: DeepLabHead,
+    /// 1x1 convolution (with bias) from the head's channels to `d_model`.
+    pub input_proj: Conv2d,
+    /// Positional encoding of the feature map.
+    pub position: PositionEncoding,
+    /// The DETR transformer.
+    pub transformer: Transformer,
+    /// Centerline queries, right-hand traffic `[N, d_model]`.
+    pub query_embed: Embedding,
+    /// Centerline queries, left-hand traffic.
+    pub left_query_embed: Embedding,
+    /// Object queries, right-hand traffic `[M, d_model]`.
+    pub object_embed: Embedding,
+    /// Object queries, left-hand traffic.
+    pub left_object_embed: Embedding,
+    /// The lane branch.
+    pub lane_head: LaneHead,
+    /// The object branch.
+    pub object_head: ObjectHead,
+    /// Per-channel mean subtracted from the `[0, 1]` RGB input.
+    #[module(skip)]
+    pub pixel_mean: [f64; 3],
+    /// Per-channel standard deviation the input is divided by.
+    #[module(skip)]
+    pub pixel_std: [f64; 3],
+    /// Whether the heads run on every decoder layer ([`StsuOutput::aux`]).
+    pub aux_loss: bool,
+}
+
+impl Stsu {
+    /// Runs the network.
+    ///
+    /// # Shapes
+    /// - `input.images`: `[B, 3, H, W]`, RGB in `[0, 1]`; `input.intrinsics`: `[B, 4]`;
+    ///   `input.camera_height`, `input.left_hand_traffic`: `[B]`
+    /// - returns, with `N` centerline and `M` object queries, `R` control points, `C`
+    ///   classes: `lanes.logits [B, N, 2]`, `lanes.control [B, N, R, 2]`,
+    ///   `lanes.assoc_features [B, N, delta]`, `lanes.assoc_logits [B, N, N]`,
+    ///   `objects.logits [B, M, C + 1]`, `objects.boxes [B, M, 5]`; `aux` likewise per
+    ///   earlier decoder layer. The transformer sees `ceil(H / 16) x ceil(W / 16)` tokens
+    ///   (28 x 50 for 448 x 800).
+    pub fn forward(&self, input: StsuInput) -> StsuOutput {
+        let [b, _, h, w] = input.images.dims();
+        let x = self.normalize(input.images);
+        let features = self.backbone.forward(x);
+        let src = self.input_proj.forward(self.head.forward(features.out));
+        let [_, d, hf, wf] = src.dims();
+        let pos = self
+            .position
+            .forward([hf, wf], [h, w], input.intrinsics, input.camera_height);
+        let tokens = |t: Tensor<4>| t.reshape([b, d, hf * wf]).swap_dims(1, 2);
+        let query_pos = self.queries(input.left_hand_traffic);
+        let out = self
+            .transformer
+            .forward(tokens(src), tokens(pos), query_pos);
+        let n_lanes = self.query_embed.weight.dims()[0];
+        let n_objects = self.object_embed.weight.dims()[0];
+        let heads = |hs: Tensor<3>| -> (LaneOutput, ObjectOutput) {
+            (
+                self.lane_head.forward(hs.clone().narrow(1, 0, n_lanes)),
+                self.object_head.forward(hs.narrow(1, n_lanes, n_objects)),
+            )
+        };
+        let mut hs = out.hs;
+        let last = hs.pop().map(heads);
+        let aux = if self.aux_loss {
+            hs.into_iter().map(heads).collect()
+        } else {
+            Vec::new()
+        };
+        let (lanes, objects) = last.unwrap_or_else(|| unreachable!("the decoder has a layer"));
+        StsuOutput {
+            lanes,
+            objects,
+            aux,
+        }
+    }
+
+    /// `(x - mean) / std` per channel.
+    ///
+    /// # Shapes
+    /// - `images`: `[B, 3, H, W]` -> `[B, 3, H, W]`
+    fn normalize(&self, images: Tensor<4>) -> Tensor<4> {
+        let device = images.device();
+        let t = |v: [f64; 3]| {
+            Tensor::<4>::from_data(
+                TensorData::new(v.map(|x| x as f32).to_vec(), [1, 3, 1, 1]),
+                &device,
+            )
+        };
+        (images - t(self.pixel_mean)) / t(self.pixel_std)
+    }
+
+    /// The decoder's query embeddings: centerline queries then object queries, from the
+    /// right-hand or left-hand set per sample.
+    ///
+    /// # Shapes
+    /// - `left`: `[B]` -> `[B, N + M, d_model]`
+    pub fn queries(&self, left: Tensor<1, Bool>) -> Tensor<3> {
+        let [b] = left.dims();
+        let right = Tensor::cat(
+            vec![
+                self.query_embed.weight.val(),
+                self.object_embed.weight.val(),
+            ],
+            0,
+        );
+        let other = Tensor::cat(
+            vec![
+                self.left_query_embed.weight.val(),
+                self.left_object_embed.weight.val(),
+            ],
+            0,
+        );
+        let [q, d] = right.dims();
+        let mask = left.reshape([b, 1, 1]).expand([b, q, d]);
+        right
+            .unsqueeze::<3>()
+            .expand([b, q, d])
+            .mask_where(mask, other.unsqueeze::<3>().expand([b, q, d]))
+    }
+}
+
+impl StsuConfig {
+    /// Builds the network on `device`.
+    ///
+    /// # Panics
+    /// On an invalid configuration: call [`StsuConfig::validate`] first to get the reason
+    /// as an error instead.
+    pub fn init(&self, device: &Device) -> Stsu {
+        if let Err(e) = self.validate() {
+            panic!("invalid model configuration: {e}");
+        }
+        let d = self.transformer.d_model;
+        let embedding = |n| EmbeddingConfig::new(n, d).init(device);
+        let head_channels = self.head.aspp.channels;
+        Stsu {
+            backbone: self.backbone.init(device),
+            head: self.head.init(
+                self.backbone.out_channels(),
+                self.backbone.output_stride(),
+                device,
+            ),
+            input_proj: burn::nn::conv::Conv2dConfig::new([head_channels, d], [1, 1]).init(device),
+            position: self.position.init(d),
+            transformer: self.transformer.init(device),
+            query_embed: embedding(self.num_lane_queries),
+            left_query_embed: embedding(self.num_lane_queries),
+            object_embed: embedding(self.num_object_queries),
+            left_object_embed: embedding(self.num_object_queries),
+            lane_head: self.lane_head.init(d, device),
+            object_head: self.object_head.init(self.classes.len(), d, device),
+            pixel_mean: self.pixel_mean,
+            pixel_std: self.pixel_std,
+            aux_loss: self.aux_loss,
+        }
+    }
+}
