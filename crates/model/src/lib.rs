@@ -21,8 +21,10 @@
 //!   the typed outputs [`LaneOutput`], [`ObjectOutput`], [`StsuOutput`];
 //! - [`PostProcess`]: outputs to scenes, with [`BoxParams`] the box convention.
 //!
-//! This crate holds burn modules and the post-processing only: no losses (crate `train`)
-//! and no file IO (configs save and load through burn's `Config`).
+//! This crate holds burn modules, the post-processing, and the two readers of weights:
+//! [`checkpoint`] (our checkpoints: weights + resolved config, written atomically) and
+//! [`pretrained`] (torchvision ImageNet checkpoints for the backbones). No losses (crate
+//! `train`).
 //!
 //! # Example
 //!
@@ -49,6 +51,7 @@
 
 pub mod backbone;
 mod boxes;
+pub mod checkpoint;
 mod config;
 pub mod head;
 pub mod heads;
@@ -57,6 +60,7 @@ mod output;
 mod params;
 pub mod position;
 mod postprocess;
+pub mod pretrained;
 mod stsu;
 pub mod transformer;
 
