@@ -6,6 +6,7 @@
 
 mod bench;
 mod eval_cmd;
+mod predict_cmd;
 mod synth_cmd;
 mod viz_cmd;
 
@@ -30,6 +31,9 @@ enum Command {
     /// Evaluate predicted scenes against ground truth (protocol stsu-v1 or openlane-v2).
     #[command(after_help = eval_cmd::EXAMPLES)]
     Eval(eval_cmd::EvalArgs),
+    /// Predict scenes from camera images (files or a dataset's samples) with a checkpoint.
+    #[command(after_help = predict_cmd::EXAMPLES)]
+    Predict(predict_cmd::PredictArgs),
     /// Generate a synthetic dataset: road worlds rendered from a front camera, with exact
     /// ground truth.
     #[command(after_help = synth_cmd::EXAMPLES)]
@@ -48,6 +52,7 @@ fn main() -> ExitCode {
     init_logging(cli.verbose);
     let result = match cli.command {
         Command::Eval(args) => eval_cmd::run(&args),
+        Command::Predict(args) => predict_cmd::run(&args),
         Command::Synth(args) => synth_cmd::run(&args),
         Command::Viz(args) => viz_cmd::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),

@@ -1,0 +1,208 @@
+//! `bevgraph predict` end to end with a tiny-preset checkpoint: a synthetic dataset in,
+//! prediction scenes out (scored by `bevgraph eval`), pictures, `--images` with `--camera`,
+//! and errors that name the file.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use burn::prelude::*;
+use model::StsuConfig;
+use scene::{ClassList, ReadOptions};
+
+fn bevgraph(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_bevgraph"))
+        .args(args)
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("run bevgraph")
+}
+
+fn ok(out: Output) -> Output {
+    assert!(
+        out.status.success(),
+        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// A tiny-preset checkpoint (random weights) in `dir`.
+fn tiny_checkpoint(dir: &Path) {
+    let device = Device::flex();
+    device.seed(3);
+    let cfg = StsuConfig::tiny();
+    let net = cfg.init(&device);
+    model::checkpoint::save(dir, &net, &cfg).expect("save the checkpoint");
+}
+
+/// A 2-sample synthetic dataset in `dir`.
+fn synth(dir: &Path) {
+    ok(bevgraph(&[
+        "synth",
+        "--out",
+        s(dir),
+        "--samples",
+        "2",
+        "--size",
+        "160x90",
+        "--threads",
+        "1",
+    ]));
+}
+
+#[test]
+fn dataset_in_scored_predictions_out() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (ck, ds, pred, viz) = (
+        tmp.path().join("ck"),
+        tmp.path().join("ds"),
+        tmp.path().join("pred.jsonl"),
+        tmp.path().join("viz"),
+    );
+    tiny_checkpoint(&ck);
+    synth(&ds);
+    let run = ok(bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--dataset",
+        s(&ds),
+        "--split",
+        "all",
+        "--batch",
+        "1",
+        "--out",
+        s(&pred),
+        "--viz",
+        s(&viz),
+    ]));
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(stdout.contains("predicted 2 scenes"), "{stdout}");
+    assert!(stdout.contains("images/s"), "{stdout}");
+
+    let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
+    let read = scene::read_scenes(&pred, &ReadOptions::prediction(&dataset.classes))
+        .expect("valid prediction scenes");
+    let tokens: Vec<&str> = read.scenes.iter().map(|s| s.token.as_str()).collect();
+    let expected: Vec<&str> = dataset.samples.iter().map(|r| r.token.as_str()).collect();
+    assert_eq!(tokens, expected);
+    for t in &tokens {
+        let png = viz.join(format!("{t}.png"));
+        let img = image::open(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+        assert!(img.width() > 160 && img.height() >= 90, "{}", png.display());
+    }
+
+    ok(bevgraph(&[
+        "eval",
+        "--gt",
+        s(&ds),
+        "--split",
+        "all",
+        "--pred",
+        s(&pred),
+    ]));
+}
+
+#[test]
+fn image_files_with_a_camera_and_errors() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (ck, ds, pred) = (
+        tmp.path().join("ck"),
+        tmp.path().join("ds"),
+        tmp.path().join("pred.jsonl"),
+    );
+    tiny_checkpoint(&ck);
+    synth(&ds);
+    let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
+    let record = &dataset.samples[0];
+    let image = dataset.image_path(record);
+    let k = record.camera;
+    let camera = format!(
+        "{},{},{},{},{}",
+        k.fx, k.fy, k.cx, k.cy, record.camera_height
+    );
+    let run = ok(bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--images",
+        s(&image),
+        "--camera",
+        &camera,
+        "--out",
+        s(&pred),
+    ]));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("predicted 1 scene "));
+    let read = scene::read_scenes(&pred, &ReadOptions::prediction(&ClassList::paper()))
+        .expect("valid prediction scenes");
+    let stem = image.file_stem().expect("stem").to_string_lossy();
+    assert_eq!(read.scenes.len(), 1);
+    assert_eq!(read.scenes[0].token, stem);
+
+    // A missing image: exit 1, the file named, nothing written.
+    let missing = tmp.path().join("no-such-image.jpg");
+    let other = tmp.path().join("other.jsonl");
+    let run = bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--images",
+        s(&missing),
+        "--out",
+        s(&other),
+    ]);
+    assert_eq!(run.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("no-such-image.jpg"), "{stderr}");
+    assert!(!other.exists());
+
+    // An unreadable image names the file.
+    let broken = tmp.path().join("broken.png");
+    std::fs::write(&broken, b"not a png").expect("write");
+    let run = bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--images",
+        s(&broken),
+        "--out",
+        s(&other),
+    ]);
+    assert_eq!(run.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("broken.png"), "{stderr}");
+
+    // A missing checkpoint names the directory.
+    let run = bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&tmp.path().join("no-ck")),
+        "--images",
+        s(&image),
+        "--out",
+        s(&other),
+    ]);
+    assert_eq!(run.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&run.stderr).contains("no-ck"));
+
+    // Bad --camera syntax is a command-line error.
+    let run = bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--images",
+        s(&image),
+        "--camera",
+        "1,2,3",
+        "--out",
+        s(&other),
+    ]);
+    assert_eq!(run.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&run.stderr).contains("fx,fy,cx,cy"));
+}
