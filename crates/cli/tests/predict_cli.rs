@@ -3,34 +3,13 @@
 //! and errors that name the file.
 
 use std::path::Path;
-use std::process::{Command, Output};
+mod common;
+
+use common::{bevgraph, ok, s};
 
 use burn::prelude::*;
 use model::StsuConfig;
 use scene::{ClassList, ReadOptions};
-
-fn bevgraph(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bevgraph"))
-        .args(args)
-        .env_remove("RUST_LOG")
-        .output()
-        .expect("run bevgraph")
-}
-
-fn ok(out: Output) -> Output {
-    assert!(
-        out.status.success(),
-        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
 
 /// A tiny-preset checkpoint (random weights) in `dir`.
 fn tiny_checkpoint(dir: &Path) {

@@ -3,6 +3,9 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+mod common;
+
+use common::ok;
 use std::process::{Command, Output};
 
 /// Runs `bevgraph synth` into `out` (3 samples, seed 5, 200 x 112) with previews in
@@ -18,17 +21,6 @@ fn synth(out: &Path, threads: usize) -> Output {
         .env_remove("RUST_LOG")
         .output()
         .expect("run bevgraph")
-}
-
-fn ok(out: Output) -> Output {
-    assert!(
-        out.status.success(),
-        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
 }
 
 /// Every file under `dir` (relative path -> bytes).

@@ -2,31 +2,15 @@
 //! images, and errors that name the file.
 
 use std::path::Path;
-use std::process::{Command, Output};
+mod common;
+
+use common::{bevgraph, ok};
 
 const GT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/eval/gt.jsonl");
 const PRED: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../../examples/eval/pred.jsonl"
 );
-
-fn bevgraph(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bevgraph"))
-        .args(args)
-        .env_remove("RUST_LOG")
-        .output()
-        .expect("run bevgraph")
-}
-
-fn ok(out: Output) -> Output {
-    assert!(
-        out.status.success(),
-        "exit {:?}\nstderr:\n{}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
 
 fn size(path: &Path) -> (u32, u32) {
     let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
