@@ -99,11 +99,7 @@ fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
         allow_missing: false,
         threads: a.threads,
     };
-    let threads = if a.threads == 0 {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    } else {
-        a.threads
-    };
+    let threads = crate::resolve_threads(a.threads);
     let mut best = f64::INFINITY;
     let mut report = None;
     for _ in 0..a.repeat.max(1) {
@@ -223,11 +219,7 @@ fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
     );
 
     // End to end on all threads.
-    let threads = if a.threads == 0 {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    } else {
-        a.threads
-    };
+    let threads = crate::resolve_threads(a.threads);
     let next = std::sync::atomic::AtomicUsize::new(0);
     let start = Instant::now();
     std::thread::scope(|s| {

@@ -88,6 +88,15 @@ macro_rules! outln {
     }};
 }
 
+/// The `--threads` convention of every command: 0 means all available cores.
+pub fn resolve_threads(requested: usize) -> usize {
+    if requested == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        requested
+    }
+}
+
 fn init_logging(verbose: u8) {
     use tracing_subscriber::filter::LevelFilter;
     let level = match verbose {

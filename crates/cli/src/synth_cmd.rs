@@ -134,11 +134,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
             .with_context(|| format!("{}: cannot create the preview directory", dir.display()))?;
     }
 
-    let threads = if a.threads == 0 {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    } else {
-        a.threads
-    };
+    let threads = crate::resolve_threads(a.threads);
     let bar = ProgressBar::new(a.samples as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} synth [{bar:30}] {pos}/{len} {per_sec} eta {eta}")
