@@ -162,21 +162,10 @@ fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
 
 fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
     use data::groundtruth::ground_truth;
-    use data::render::{RenderConfig, encode_jpeg, render};
-    use data::worldgen::{WorldConfig, generate_world, sample_rng};
+    use data::render::{encode_jpeg, render};
+    use data::worldgen::{generate_world, sample_rng};
 
-    let world_cfg = WorldConfig {
-        image_width: a.size.0,
-        image_height: a.size.1,
-        ..WorldConfig::default()
-    };
-    world_cfg
-        .validate()
-        .map_err(|e| anyhow::anyhow!("world config: {e}"))?;
-    let render_cfg = RenderConfig::default();
-    let roi = geom::Roi::default();
-    let classes = scene::ClassList::paper();
-    let fit = geom::Parametrisation::ChordLength;
+    let p = crate::synth_cmd::Pipeline::new(a.size)?;
     let n = a.samples.max(1);
 
     // Per stage, one thread.
@@ -185,11 +174,11 @@ fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
     for i in 0..n {
         let mut rng = sample_rng(a.seed, i as u64);
         let s0 = Instant::now();
-        let (world, rig) = generate_world(&mut rng, &world_cfg);
+        let (world, rig) = generate_world(&mut rng, &p.world);
         let s1 = Instant::now();
-        let gt = ground_truth(&world, &rig, &roi, &classes, fit);
+        let gt = ground_truth(&world, &rig, &p.roi, &p.classes, p.fit);
         let s2 = Instant::now();
-        let img = render(&world, &rig, &render_cfg, &mut rng);
+        let img = render(&world, &rig, &p.render, &mut rng);
         let s3 = Instant::now();
         let jpeg = encode_jpeg(&img.image, 92).map_err(|e| anyhow::anyhow!("{e}"))?;
         let s4 = Instant::now();
@@ -230,12 +219,9 @@ fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
                     if i >= n {
                         break;
                     }
-                    let mut rng = sample_rng(a.seed, i as u64);
-                    let (world, rig) = generate_world(&mut rng, &world_cfg);
-                    let gt = ground_truth(&world, &rig, &roi, &classes, fit);
-                    let img = render(&world, &rig, &render_cfg, &mut rng);
-                    let jpeg = encode_jpeg(&img.image, 92).unwrap_or_default();
-                    std::hint::black_box((gt, jpeg));
+                    let g = p.generate(a.seed, i);
+                    let jpeg = encode_jpeg(&g.rendered.image, 92).unwrap_or_default();
+                    std::hint::black_box((g.gt, jpeg));
                 }
             });
         }

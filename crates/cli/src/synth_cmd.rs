@@ -99,6 +99,66 @@ fn parse_split(s: &str) -> Result<f64, String> {
     }
 }
 
+/// The synthetic-data pipeline of one run: the settings every sample shares, resolved and
+/// validated once (used by `synth` and `bench synth`).
+pub struct Pipeline {
+    /// World generator settings (image size included).
+    pub world: WorldConfig,
+    /// Renderer settings.
+    pub render: RenderConfig,
+    /// The BEV region of interest of the ground truth.
+    pub roi: Roi,
+    /// Object classes of the ground truth.
+    pub classes: ClassList,
+    /// Bezier parametrisation of the ground-truth fits.
+    pub fit: Parametrisation,
+}
+
+/// One sample of the pipeline before encoding.
+pub struct Generated {
+    /// The world.
+    pub world: data::world::World,
+    /// The ego camera in it.
+    pub rig: data::world::CameraRig,
+    /// Its ground truth.
+    pub gt: data::groundtruth::GroundTruth,
+    /// Its camera image.
+    pub rendered: data::render::Rendered,
+}
+
+impl Pipeline {
+    /// The default pipeline for images of `size` (width, height).
+    pub fn new(size: (u32, u32)) -> Result<Pipeline> {
+        let world = WorldConfig {
+            image_width: size.0,
+            image_height: size.1,
+            ..WorldConfig::default()
+        };
+        world.validate().map_err(|e| anyhow!("world config: {e}"))?;
+        Ok(Pipeline {
+            world,
+            render: RenderConfig::default(),
+            roi: Roi::default(),
+            classes: ClassList::paper(),
+            fit: Parametrisation::ChordLength,
+        })
+    }
+
+    /// Sample `index` of dataset seed `seed`: world, ground truth, image (deterministic).
+    pub fn generate(&self, seed: u64, index: usize) -> Generated {
+        let mut rng = sample_rng(seed, index as u64);
+        let (world, rig) = generate_world(&mut rng, &self.world);
+        let gt = ground_truth(&world, &rig, &self.roi, &self.classes, self.fit);
+        let rendered = render(&world, &rig, &self.render, &mut rng);
+        Generated {
+            world,
+            rig,
+            gt,
+            rendered,
+        }
+    }
+}
+
 /// One generated sample, ready to write.
 struct Produced {
     sample: Sample,
@@ -109,24 +169,19 @@ struct Produced {
 
 /// Generates the dataset.
 pub fn run(a: &SynthArgs) -> Result<()> {
-    let world_cfg = WorldConfig {
-        image_width: a.size.0,
-        image_height: a.size.1,
-        ..WorldConfig::default()
-    };
-    world_cfg
-        .validate()
-        .map_err(|e| anyhow!("world config: {e}"))?;
-    let render_cfg = RenderConfig::default();
-    let roi = Roi::default();
-    let classes = ClassList::paper();
-    let fit = Parametrisation::ChordLength;
-    let mut meta = DatasetMeta::new("synthetic", "synthetic", &roi, &classes, fit);
+    let pipeline = Pipeline::new(a.size)?;
+    let mut meta = DatasetMeta::new(
+        "synthetic",
+        "synthetic",
+        &pipeline.roi,
+        &pipeline.classes,
+        pipeline.fit,
+    );
     meta.seed = Some(a.seed);
     meta.generator = Some(GeneratorMeta {
         name: "bevgraph-worldgen".into(),
         version: GENERATOR_VERSION,
-        config: serde_json::to_value(&world_cfg).context("serialising the world config")?,
+        config: serde_json::to_value(&pipeline.world).context("serialising the world config")?,
     });
     let mut writer = DatasetWriter::create(&a.out, meta)?;
     if let Some(dir) = &a.preview {
@@ -145,10 +200,12 @@ pub fn run(a: &SynthArgs) -> Result<()> {
     let next = AtomicUsize::new(0);
     let mut all_stats = Vec::with_capacity(a.samples);
     let produce = |i: usize| -> Result<Produced> {
-        let mut rng = sample_rng(a.seed, i as u64);
-        let (world, rig) = generate_world(&mut rng, &world_cfg);
-        let gt = ground_truth(&world, &rig, &roi, &classes, fit);
-        let rendered = render(&world, &rig, &render_cfg, &mut rng);
+        let Generated {
+            world,
+            rig,
+            gt,
+            rendered,
+        } = pipeline.generate(a.seed, i);
         let jpeg =
             encode_jpeg(&rendered.image, a.quality).map_err(|e| anyhow!("sample {i}: {e}"))?;
         let token = format!("synth-{:08}-{i:06}", a.seed);
