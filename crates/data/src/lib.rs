@@ -4,6 +4,7 @@
 
 pub mod dataset;
 pub mod groundtruth;
+pub mod nuscenes;
 pub mod render;
 pub mod world;
 pub mod worldgen;
