@@ -2,6 +2,7 @@
 //! format (DESIGN.md): the synthetic world and its renderer (the embedded default dataset),
 //! and, later, the nuScenes and Argoverse 2 loaders.
 
+pub mod augment;
 pub mod dataset;
 pub mod groundtruth;
 pub mod nuscenes;
