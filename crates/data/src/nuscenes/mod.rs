@@ -7,5 +7,6 @@
 //! - [`map`]: the map expansion layers (lanes, lane connectors, arcline paths,
 //!   connectivity, and the geometry layers).
 
+pub mod arcline;
 pub mod map;
 pub mod tables;
