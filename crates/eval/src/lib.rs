@@ -33,6 +33,7 @@ pub mod lanes;
 pub mod numpy;
 pub mod objects;
 pub mod openlane;
+pub mod per_sample;
 pub mod protocol;
 pub mod report;
 
@@ -89,6 +90,9 @@ pub enum EvalError {
     /// The visibility masks do not line up with the GT scenes.
     #[error("{0}")]
     Visibility(String),
+    /// The protocol does not have the metrics asked for.
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 /// Options of one evaluation run (not part of the protocol).
