@@ -53,6 +53,7 @@ pub mod backbone;
 mod boxes;
 pub mod checkpoint;
 mod config;
+pub mod export;
 pub mod head;
 pub mod heads;
 mod input;
