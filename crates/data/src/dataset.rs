@@ -303,7 +303,7 @@ impl DatasetMeta {
 
     /// Checks the rules that serde cannot: version, ROI, grid, classes, control points.
     /// Errors name `path` and the field.
-    fn check(&self, path: &Path) -> Result<ClassList, DataError> {
+    pub(crate) fn check(&self, path: &Path) -> Result<ClassList, DataError> {
         let bad = |field: &str, message: String| DataError::Invalid {
             path: path.to_path_buf(),
             line: None,
@@ -616,63 +616,16 @@ impl DatasetWriter {
         image: &[u8],
         mask: Option<&Mask>,
     ) -> Result<&SampleRecord, DataError> {
-        let token = sample.token.clone();
-        let bad = |message: String| DataError::BadSample {
-            token: token.clone(),
-            message,
-        };
-        if !safe_token(&sample.token) {
-            return Err(bad(
-                "tokens are non-empty and use letters, digits, '-', '_' and '.' only (not first)"
-                    .into(),
-            ));
-        }
         if let Some(first) = self.tokens.get(&sample.token) {
-            return Err(bad(format!("duplicate token (first was sample {first})")));
+            return Err(DataError::BadSample {
+                token: sample.token.clone(),
+                message: format!("duplicate token (first was sample {first})"),
+            });
         }
-        check_camera(&sample).map_err(|(field, m)| bad(format!("{field}: {m}")))?;
-        let Some(ext) = image_extension(image) else {
-            return Err(bad("the image bytes are neither PNG nor JPEG".into()));
-        };
-        if let Some(m) = mask
-            && (m.rows() != self.meta.grid.rows || m.cols() != self.meta.grid.cols)
-        {
-            return Err(bad(format!(
-                "mask is {} x {} cells, the dataset's grid is {} x {}",
-                m.rows(),
-                m.cols(),
-                self.meta.grid.rows,
-                self.meta.grid.cols
-            )));
-        }
-        let mut scene = sample.scene;
-        scene.token = sample.token.clone();
-        let image_rel = format!("images/{}.{ext}", sample.token);
-        let mask_rel = mask.map(|_| format!("masks/{}.png", sample.token));
-        scene.visibility = mask_rel.clone();
-        scene::validate(&scene, &ReadOptions::ground_truth(&self.classes))
-            .map_err(|v| bad(format!("scene: {v}")))?;
-        if let Some(m) = mask {
-            let png = encode_mask_png(m).map_err(|message| DataError::Image {
-                path: self.dir.join(mask_rel.as_deref().unwrap_or_default()),
-                message,
-            })?;
-            let path = self.dir.join(mask_rel.as_deref().unwrap_or_default());
-            scene::write_bytes_atomic(&path, &png)?;
-        }
-        scene::write_bytes_atomic(&self.dir.join(&image_rel), image)?;
-        self.tokens.insert(sample.token.clone(), self.records.len());
-        self.records.push(SampleRecord {
-            token: sample.token,
-            split: sample.split,
-            image: image_rel,
-            camera: sample.camera,
-            camera_height: sample.camera_height,
-            pitch: sample.pitch,
-            roll: sample.roll,
-            left_hand_traffic: sample.left_hand_traffic,
-            scene,
-        });
+        let token = sample.token.clone();
+        let record = store_sample(&self.dir, &self.meta, &self.classes, sample, image, mask)?;
+        self.tokens.insert(record.token.clone(), self.records.len());
+        self.records.push(record);
         self.records.last().ok_or_else(|| DataError::BadSample {
             token,
             message: "internal: record lost".into(),
@@ -685,30 +638,112 @@ impl DatasetWriter {
     /// # Errors
     /// [`DataError::Scene`] (a write error naming the file).
     pub fn finish(mut self) -> Result<DatasetMeta, DataError> {
-        let mut counts = Counts::default();
-        for r in &self.records {
-            match r.split {
-                Split::Train => counts.train += 1,
-                Split::Val => counts.val += 1,
-                Split::Unassigned => counts.unassigned += 1,
-            }
-        }
-        self.meta.counts = counts;
-        let records = &self.records;
-        scene::write_atomic(&self.dir.join(SAMPLES_FILE), |w| {
-            for r in records {
-                w.write_all(r.to_json_line().as_bytes())?;
-                w.write_all(b"\n")?;
-            }
-            Ok(())
-        })?;
-        let meta = &self.meta;
-        scene::write_atomic(&self.dir.join(META_FILE), |w| {
-            serde_json::to_writer_pretty(&mut *w, meta).map_err(io::Error::other)?;
-            w.write_all(b"\n")
-        })?;
+        write_index(&self.dir, &mut self.meta, &self.records)?;
         Ok(self.meta)
     }
+}
+
+/// The one way a sample's files are stored (shared by [`DatasetWriter::add`] and the
+/// parallel `prepare` driver): checks the sample against `meta` and `classes`, writes
+/// `image` to `images/TOKEN.jpg|png` and `mask` to `masks/TOKEN.png` (atomically) and
+/// returns its record. Does not check that the token is new.
+pub(crate) fn store_sample(
+    dir: &Path,
+    meta: &DatasetMeta,
+    classes: &ClassList,
+    sample: Sample,
+    image: &[u8],
+    mask: Option<&Mask>,
+) -> Result<SampleRecord, DataError> {
+    let token = sample.token.clone();
+    let bad = |message: String| DataError::BadSample {
+        token: token.clone(),
+        message,
+    };
+    if !safe_token(&sample.token) {
+        return Err(bad(
+            "tokens are non-empty and use letters, digits, '-', '_' and '.' only (not first)"
+                .into(),
+        ));
+    }
+    check_camera(&sample).map_err(|(field, m)| bad(format!("{field}: {m}")))?;
+    let Some(ext) = image_extension(image) else {
+        return Err(bad("the image bytes are neither PNG nor JPEG".into()));
+    };
+    if let Some(m) = mask
+        && (m.rows() != meta.grid.rows || m.cols() != meta.grid.cols)
+    {
+        return Err(bad(format!(
+            "mask is {} x {} cells, the dataset's grid is {} x {}",
+            m.rows(),
+            m.cols(),
+            meta.grid.rows,
+            meta.grid.cols
+        )));
+    }
+    let mut scene = sample.scene;
+    scene.token = sample.token.clone();
+    let image_rel = format!("images/{}.{ext}", sample.token);
+    let mask_rel = mask.map(|_| format!("masks/{}.png", sample.token));
+    scene.visibility = mask_rel.clone();
+    scene::validate(&scene, &ReadOptions::ground_truth(classes))
+        .map_err(|v| bad(format!("scene: {v}")))?;
+    if let Some(m) = mask {
+        let path = dir.join(mask_rel.as_deref().unwrap_or_default());
+        let png = encode_mask_png(m).map_err(|message| DataError::Image {
+            path: path.clone(),
+            message,
+        })?;
+        scene::write_bytes_atomic(&path, &png)?;
+    }
+    scene::write_bytes_atomic(&dir.join(&image_rel), image)?;
+    Ok(SampleRecord {
+        token: sample.token,
+        split: sample.split,
+        image: image_rel,
+        camera: sample.camera,
+        camera_height: sample.camera_height,
+        pitch: sample.pitch,
+        roll: sample.roll,
+        left_hand_traffic: sample.left_hand_traffic,
+        scene,
+    })
+}
+
+/// Samples per split of `records`.
+pub(crate) fn count_splits(records: &[SampleRecord]) -> Counts {
+    let mut counts = Counts::default();
+    for r in records {
+        match r.split {
+            Split::Train => counts.train += 1,
+            Split::Val => counts.val += 1,
+            Split::Unassigned => counts.unassigned += 1,
+        }
+    }
+    counts
+}
+
+/// Writes `samples.jsonl` (the records in order) and then `dataset.json` (with the counts
+/// per split set in `meta`), each atomically: the end of every dataset writer.
+pub(crate) fn write_index(
+    dir: &Path,
+    meta: &mut DatasetMeta,
+    records: &[SampleRecord],
+) -> Result<(), DataError> {
+    meta.counts = count_splits(records);
+    scene::write_atomic(&dir.join(SAMPLES_FILE), |w| {
+        for r in records {
+            w.write_all(r.to_json_line().as_bytes())?;
+            w.write_all(b"\n")?;
+        }
+        Ok(())
+    })?;
+    let meta = &*meta;
+    scene::write_atomic(&dir.join(META_FILE), |w| {
+        serde_json::to_writer_pretty(&mut *w, meta).map_err(io::Error::other)?;
+        w.write_all(b"\n")
+    })?;
+    Ok(())
 }
 
 fn check_camera(s: &Sample) -> Result<(), (&'static str, String)> {
@@ -994,6 +1029,18 @@ fn parse_record(
     })
 }
 
+/// Parses and validates one `samples.jsonl`-format line (`line` is 1-based, for messages;
+/// files are looked up in `dir`).
+pub(crate) fn parse_record_line(
+    text: &str,
+    path: &Path,
+    line: usize,
+    dir: &Path,
+    classes: &ClassList,
+) -> Result<SampleRecord, DataError> {
+    parse_record(text, &Ctx { path, line }, dir, classes)
+}
+
 fn check_file(rel: &str, field: &str, dir: &Path, ctx: &Ctx<'_>) -> Result<(), DataError> {
     if !safe_relative(rel) {
         return Err(ctx.err(
@@ -1067,14 +1114,7 @@ impl Dataset {
             }
             samples.push(record);
         }
-        let mut counts = Counts::default();
-        for r in &samples {
-            match r.split {
-                Split::Train => counts.train += 1,
-                Split::Val => counts.val += 1,
-                Split::Unassigned => counts.unassigned += 1,
-            }
-        }
+        let counts = count_splits(&samples);
         if counts != meta.counts {
             return Err(DataError::Invalid {
                 path: meta_path,

@@ -5,6 +5,7 @@
 pub mod augment;
 pub mod dataset;
 pub mod groundtruth;
+pub mod prepare;
 pub mod nuscenes;
 pub mod render;
 pub mod world;
