@@ -5,8 +5,8 @@
 pub mod augment;
 pub mod dataset;
 pub mod groundtruth;
-pub mod prepare;
 pub mod nuscenes;
+pub mod prepare;
 pub mod render;
 pub mod world;
 pub mod worldgen;
