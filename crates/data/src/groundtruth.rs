@@ -135,7 +135,7 @@ impl BevTransform {
 }
 
 /// The polyline resampled at equal arc-length steps of at most `step`, ends kept.
-fn discretise(poly: &[Point], step: f64) -> Vec<Point> {
+pub(crate) fn discretise(poly: &[Point], step: f64) -> Vec<Point> {
     if poly.len() < 2 {
         return poly.to_vec();
     }
@@ -174,7 +174,7 @@ pub fn fov_mask(roi: &Roi, camera: &Pinhole) -> Mask {
 
 /// The reference's cell of an object corner (`np.int64` truncation of the normalised
 /// position times the grid size, clipped to the grid); `None` outside the closed ROI.
-fn corner_cell(roi: &Roi, p: Point) -> Option<(usize, usize)> {
+pub(crate) fn corner_cell(roi: &Roi, p: Point) -> Option<(usize, usize)> {
     if !roi.contains(p) {
         return None;
     }
@@ -221,8 +221,9 @@ fn segment_hits(planes: &[(Point, f64); 4], p: Point) -> (bool, bool) {
     (lo <= hi, inside)
 }
 
-/// Clears the cells of `mask` hidden behind the footprints (BEV corners) of `occluders`.
-fn occlude(mask: &mut Mask, roi: &Roi, occluders: &[[Point; 4]]) -> usize {
+/// Clears the cells of `mask` hidden behind the footprints (BEV corners) of `occluders`;
+/// returns how many it cleared.
+pub(crate) fn occlude(mask: &mut Mask, roi: &Roi, occluders: &[[Point; 4]]) -> usize {
     let far = [[-1e5, 1e-3], [1e5, 1e-3], [1e5, 1e5], [-1e5, 1e5]];
     let (rows, cols) = (roi.rows(), roi.cols());
     let mut hidden = 0;
@@ -266,6 +267,125 @@ fn occlude(mask: &mut Mask, roi: &Roi, occluders: &[[Point; 4]]) -> usize {
         }
     }
     hidden
+}
+
+/// The ROI grid and FOV mask of one view, for finding the visible part of each map lane
+/// (SPEC §4.3). Every source (the synthetic world, nuScenes, Argoverse 2) goes through it.
+pub(crate) struct ViewGrid<'a> {
+    roi: &'a Roi,
+    fov: &'a Mask,
+    /// Per cell, the last lane that counted it (distinct cells per lane).
+    stamp: Vec<u32>,
+    lane: u32,
+}
+
+impl<'a> ViewGrid<'a> {
+    /// The grid of `roi` with its field-of-view mask `fov`.
+    pub(crate) fn new(roi: &'a Roi, fov: &'a Mask) -> Self {
+        ViewGrid {
+            roi,
+            fov,
+            stamp: vec![u32::MAX; roi.rows() * roi.cols()],
+            lane: 0,
+        }
+    }
+
+    /// The visible part of one lane: of its points (BEV frame, metres, in travel order),
+    /// those whose cell ([`Roi::cell_of`]) is in the FOV, as normalised coordinates into
+    /// `visible` (cleared first). Returns the number of distinct cells they cover.
+    pub(crate) fn visible(
+        &mut self,
+        points: impl IntoIterator<Item = Point>,
+        visible: &mut Vec<Point>,
+    ) -> usize {
+        let lane = self.lane;
+        self.lane = self.lane.wrapping_add(1);
+        if self.lane == u32::MAX {
+            self.stamp.fill(u32::MAX);
+            self.lane = 0;
+        }
+        visible.clear();
+        let cols = self.roi.cols();
+        let mut cells = 0;
+        for b in points {
+            let Some((r, c)) = self.roi.cell_of(b) else {
+                continue;
+            };
+            if !self.fov.get(r, c) {
+                continue;
+            }
+            visible.push(self.roi.to_normalised(b));
+            let s = &mut self.stamp[r * cols + c];
+            if *s != lane {
+                *s = lane;
+                cells += 1;
+            }
+        }
+        cells
+    }
+}
+
+/// The GT centerline of a lane's visible points (normalised, travel order): [`N_CONTROL`]
+/// control points fitted under `fit`, clipped to `[0, 1]`, stored in metres. `None` when
+/// the fit fails.
+pub(crate) fn fit_centerline(
+    visible: &[Point],
+    roi: &Roi,
+    fit: Parametrisation,
+) -> Option<Centerline> {
+    let curve = Bezier::fit(visible, N_CONTROL, fit).ok()?;
+    let points = curve
+        .clipped(0.0, 1.0)
+        .control()
+        .iter()
+        .map(|&q| roi.to_metres(q))
+        .collect();
+    Some(Centerline {
+        points,
+        score: None,
+    })
+}
+
+/// The incidence of the kept lanes (SPEC §4.5): `successors[i]` lists the scene indices of
+/// the successors of kept lane `i`, `usize::MAX` for a successor that was not kept. Self
+/// links and repeats are dropped; edges come in order of `i`, then `j`.
+pub(crate) fn successor_edges<S, I>(successors: S) -> Vec<[usize; 2]>
+where
+    S: IntoIterator<Item = I>,
+    I: IntoIterator<Item = usize>,
+{
+    let mut edges = Vec::new();
+    let mut succ = Vec::new();
+    for (i, list) in successors.into_iter().enumerate() {
+        succ.clear();
+        succ.extend(list.into_iter().filter(|&j| j != usize::MAX && j != i));
+        succ.sort_unstable();
+        succ.dedup();
+        edges.extend(succ.iter().map(|&j| [i, j]));
+    }
+    edges
+}
+
+/// Whether an object with these footprint corners (BEV frame) is in view: a corner lies in
+/// the ROI and its cell ([`corner_cell`]) is in the FOV (SPEC §4.6).
+pub(crate) fn object_in_view(roi: &Roi, fov: &Mask, corners: &[Point; 4]) -> bool {
+    corners
+        .iter()
+        .any(|&c| corner_cell(roi, c).is_some_and(|(r, col)| fov.get(r, col)))
+}
+
+/// The scene object of class `class` with these footprint corners (BEV frame); `None` for a
+/// degenerate footprint.
+pub(crate) fn object_from_corners(class: &str, corners: &[Point; 4]) -> Option<Object> {
+    let b = BevBox::from_corners(corners).ok()?;
+    Some(Object {
+        class: class.to_owned(),
+        center: b.center,
+        length: b.length,
+        width: b.width,
+        yaw: b.yaw,
+        score: None,
+    })
 }
 
 /// Margin (metres) added around connector bounding boxes when grouping them.
@@ -369,7 +489,6 @@ pub fn ground_truth(
     classes: &ClassList,
     fit: Parametrisation,
 ) -> GroundTruth {
-    let (rows, cols) = (roi.rows(), roi.cols());
     let tf = BevTransform::new(rig);
     let camera = &rig.intrinsics;
     let fov = fov_mask(roi, camera);
@@ -379,7 +498,7 @@ pub fn ground_truth(
     };
 
     // Lanes.
-    let mut stamp = vec![u32::MAX; rows * cols];
+    let mut grid = ViewGrid::new(roi, &fov);
     let mut kept_index = vec![usize::MAX; world.lanes.len()];
     let mut kept_map_ids = Vec::new();
     let mut lanes = Vec::new();
@@ -391,72 +510,42 @@ pub fn ground_truth(
             continue;
         }
         stats.lanes_near += 1;
-        visible.clear();
-        let mut cells = 0;
-        for p in discretise(&lane.centerline, LANE_RESOLUTION) {
-            if !near(&p) {
-                continue;
-            }
-            let b = tf.apply(p);
-            let Some((r, c)) = roi.cell_of(b) else {
-                continue;
-            };
-            if !fov.get(r, c) {
-                continue;
-            }
-            visible.push(roi.to_normalised(b));
-            let s = &mut stamp[r * cols + c];
-            if *s != li as u32 {
-                *s = li as u32;
-                cells += 1;
-            }
-        }
+        let points = discretise(&lane.centerline, LANE_RESOLUTION)
+            .into_iter()
+            .filter(near)
+            .map(|p| tf.apply(p));
+        let cells = grid.visible(points, &mut visible);
         if cells < MIN_VISIBLE_CELLS {
             if cells > 0 {
                 stats.lanes_too_few_cells += 1;
             }
             continue;
         }
-        let Ok(curve) = Bezier::fit(&visible, N_CONTROL, fit) else {
+        let Some(centerline) = fit_centerline(&visible, roi, fit) else {
             stats.lanes_unfitted += 1;
             continue;
         };
-        let points = curve
-            .clipped(0.0, 1.0)
-            .control()
-            .iter()
-            .map(|&q| roi.to_metres(q))
-            .collect();
         kept_index[li] = lanes.len();
         kept_map_ids.push(li);
         stats.visible_cells.push(cells);
-        lanes.push(Centerline {
-            points,
-            score: None,
-        });
+        lanes.push(centerline);
     }
     stats.lanes_kept = lanes.len();
 
     // Edges and graph statistics.
-    let mut edges = Vec::new();
-    let mut preds = vec![0usize; lanes.len()];
-    for (i, &li) in kept_map_ids.iter().enumerate() {
-        let mut succ: Vec<usize> = world.lanes[li]
+    let edges = successor_edges(kept_map_ids.iter().map(|&li| {
+        world.lanes[li]
             .successors
             .iter()
-            .filter_map(|&s| world.lanes.get(s).map(|_| kept_index[s]))
-            .filter(|&j| j != usize::MAX && j != i)
-            .collect();
-        succ.sort_unstable();
-        succ.dedup();
-        if succ.len() >= 2 {
-            stats.forks += 1;
-        }
-        for j in succ {
-            preds[j] += 1;
-            edges.push([i, j]);
-        }
+            .filter_map(|&s| kept_index.get(s).copied())
+    }));
+    let mut succs = vec![0usize; lanes.len()];
+    let mut preds = vec![0usize; lanes.len()];
+    for &[i, j] in &edges {
+        succs[i] += 1;
+        preds[j] += 1;
     }
+    stats.forks = succs.iter().filter(|&&s| s >= 2).count();
     stats.edges = edges.len();
     stats.merges = preds.iter().filter(|&&p| p >= 2).count();
     stats.connectors = kept_map_ids
@@ -488,28 +577,18 @@ pub fn ground_truth(
         {
             occluders.push(corners);
         }
-        let in_view = corners
-            .iter()
-            .any(|&c| corner_cell(roi, c).is_some_and(|(r, col)| fov.get(r, col)));
-        if !in_view {
+        if !object_in_view(roi, &fov, &corners) {
             continue;
         }
         let Some(class) = classes.index_of(&o.class) else {
             stats.objects_unknown_class += 1;
             continue;
         };
-        let Ok(b) = BevBox::from_corners(&corners) else {
+        let Some(object) = object_from_corners(&o.class, &corners) else {
             continue;
         };
         per_class[class] += 1;
-        objects.push(Object {
-            class: o.class.clone(),
-            center: b.center,
-            length: b.length,
-            width: b.width,
-            yaw: b.yaw,
-            score: None,
-        });
+        objects.push(object);
     }
     stats.objects_per_class = classes.names().iter().cloned().zip(per_class).collect();
 
