@@ -3,6 +3,7 @@
 //! and, later, the nuScenes and Argoverse 2 loaders.
 
 pub mod augment;
+pub mod av2;
 pub mod dataset;
 pub mod groundtruth;
 pub mod nuscenes;
