@@ -347,3 +347,37 @@ fn a_missing_file_is_an_error_naming_it() {
         assert!(e.contains(expect), "{e}");
     }
 }
+
+#[test]
+fn camera_images_must_be_named_by_distinct_timestamps() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("train").join(LOG_ID);
+    link_log(&dir);
+    let cams = dir.join("sensors/cameras/ring_front_center");
+    std::fs::create_dir_all(&cams).expect("mkdir");
+    // Other files are not frames.
+    std::fs::write(cams.join("notes.txt"), "x").expect("write");
+    let source = Av2Source::open(tmp.path(), Av2Options::default()).expect("open");
+    assert_eq!(source.sample_keys().len(), 0);
+    assert_eq!(source.logs().next(), Some((LOG_ID, Split::Train, 0)));
+    std::fs::write(cams.join("frame.jpg"), "x").expect("write");
+    let e = Av2Source::open(tmp.path(), Av2Options::default()).expect_err("bad name");
+    assert!(
+        e.to_string().contains("frame.jpg") && e.to_string().contains("<timestamp_ns>.jpg"),
+        "{e}"
+    );
+    std::fs::remove_file(cams.join("frame.jpg")).expect("rm");
+    std::fs::write(cams.join("42.jpg"), "x").expect("write");
+    std::fs::write(cams.join("042.jpg"), "x").expect("write");
+    let e = Av2Source::open(tmp.path(), Av2Options::default()).expect_err("twice");
+    assert!(
+        e.to_string().contains("second image of the timestamp 42"),
+        "{e}"
+    );
+    // The image path is the file found.
+    std::fs::remove_file(cams.join("042.jpg")).expect("rm");
+    let source = Av2Source::open(tmp.path(), Av2Options::default()).expect("open");
+    let key = format!("{LOG_ID}_42");
+    assert_eq!(source.sample_keys(), vec![key.clone()]);
+    assert_eq!(source.image_path(&key), Some(cams.join("42.jpg").as_path()));
+}

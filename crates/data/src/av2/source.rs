@@ -22,8 +22,8 @@ struct LogEntry {
     dir: PathBuf,
     id: String,
     split: Split,
-    /// Frame timestamps (ns), increasing.
-    frames: Vec<i64>,
+    /// Frame timestamps (ns), increasing, and their image files.
+    frames: Vec<(i64, PathBuf)>,
     /// The loaded log while some thread (or the recent list) holds it.
     loaded: Mutex<Weak<Av2Log>>,
 }
@@ -35,8 +35,8 @@ pub struct Av2Source {
     root: PathBuf,
     options: Av2Options,
     logs: Vec<LogEntry>,
-    /// Token -> (log, timestamp).
-    keys: HashMap<String, (usize, i64)>,
+    /// Token -> (log, frame index).
+    keys: HashMap<String, (usize, usize)>,
     /// The tokens in order: logs in path order, frames by time.
     order: Vec<String>,
     recent: Mutex<VecDeque<Arc<Av2Log>>>,
@@ -92,9 +92,9 @@ fn find_logs(root: &Path) -> Result<Vec<PathBuf>, DataError> {
     Ok(logs)
 }
 
-/// The frame timestamps of a log: the names of `sensors/cameras/ring_front_center/*.jpg`.
+/// The frames of a log: `sensors/cameras/ring_front_center/<timestamp_ns>.jpg`, by time.
 /// A log without that directory has no frames.
-fn find_frames(log_dir: &Path) -> Result<Vec<i64>, DataError> {
+fn find_frames(log_dir: &Path) -> Result<Vec<(i64, PathBuf)>, DataError> {
     let dir = camera_dir(log_dir);
     if !dir.is_dir() {
         return Ok(Vec::new());
@@ -108,9 +108,20 @@ fn find_frames(log_dir: &Path) -> Result<Vec<i64>, DataError> {
         let ts = stem
             .parse::<i64>()
             .map_err(|_| invalid(&p, "", "expected an image named <timestamp_ns>.jpg"))?;
-        frames.push(ts);
+        frames.push((ts, p));
     }
-    frames.sort_unstable();
+    frames.sort();
+    if let Some(w) = frames.windows(2).find(|w| w[0].0 == w[1].0) {
+        return Err(invalid(
+            &w[1].1,
+            "",
+            format!(
+                "a second image of the timestamp {} (also {})",
+                w[0].0,
+                w[0].1.display()
+            ),
+        ));
+    }
     Ok(frames)
 }
 
@@ -134,9 +145,9 @@ impl Av2Source {
                 .unwrap_or_default()
                 .to_owned();
             let frames = find_frames(&dir)?;
-            for &ts in &frames {
+            for (k, (ts, _)) in frames.iter().enumerate() {
                 let token = format!("{id}_{ts}");
-                if keys.insert(token.clone(), (logs.len(), ts)).is_some() {
+                if keys.insert(token.clone(), (logs.len(), k)).is_some() {
                     return Err(invalid(
                         &dir,
                         "",
@@ -206,9 +217,9 @@ impl Av2Source {
     }
 
     /// The image file of a frame.
-    pub fn image_path(&self, key: &str) -> Option<PathBuf> {
-        let &(li, ts) = self.keys.get(key)?;
-        Some(camera_dir(&self.logs[li].dir).join(format!("{ts}.jpg")))
+    pub fn image_path(&self, key: &str) -> Option<&Path> {
+        let &(li, k) = self.keys.get(key)?;
+        Some(&self.logs[li].frames[k].1)
     }
 }
 
@@ -266,13 +277,14 @@ impl PrepareSource for Av2Source {
     }
 
     fn prepare(&self, key: &str) -> Result<SampleOutcome, DataError> {
-        let &(li, ts) = self.keys.get(key).ok_or_else(|| {
+        let &(li, k) = self.keys.get(key).ok_or_else(|| {
             invalid(
                 &self.root,
                 "",
                 format!("no front-camera frame with the token {key:?}"),
             )
         })?;
+        let (ts, image) = &self.logs[li].frames[k];
         let log = self.log(li)?;
         let skipped = |reason: &str| {
             Ok(SampleOutcome::Skipped {
@@ -280,12 +292,11 @@ impl PrepareSource for Av2Source {
                 reason: reason.to_owned(),
             })
         };
-        let gt = match log.ground_truth(ts, &self.options) {
+        let gt = match log.ground_truth(*ts, &self.options) {
             Ok(gt) => gt,
             Err(reason) => return skipped(reason),
         };
-        let image = camera_dir(&log.dir).join(format!("{ts}.jpg"));
-        let Some(camera) = camera_for_image(&image, log.camera.intrinsics) else {
+        let Some(camera) = camera_for_image(image, log.camera.intrinsics) else {
             return skipped(SKIP_IMAGE_ASPECT);
         };
         let (pitch, roll) = log.camera.pitch_roll();
@@ -294,7 +305,7 @@ impl PrepareSource for Av2Source {
         Ok(SampleOutcome::Ready(PreparedSample {
             token: key.to_owned(),
             split: self.logs[li].split,
-            image,
+            image: image.clone(),
             camera,
             camera_height: log.camera.height(),
             pitch,
