@@ -388,6 +388,49 @@ pub(crate) fn object_from_corners(class: &str, corners: &[Point; 4]) -> Option<O
     })
 }
 
+/// Clears the cells of `mask` that a lidar does not see through (SPEC §4.7; Roddick and
+/// Cipolla's PON labels, which the reference code uses): rays are bins of `x / z` of
+/// width `resolution / z_max` (the reference's rounding to the nearest bin); each ray
+/// reaches as far as its deepest return among `points` (camera frame, metres); a cell
+/// whose centre ([`Roi::cell_center`], as [`fov_mask`]) lies deeper than its ray
+/// reaches is occluded. A ray without returns occludes all its cells. Returns how many
+/// cells of `mask` it cleared.
+pub(crate) fn occlude_by_lidar(
+    mask: &mut Mask,
+    roi: &Roi,
+    points: impl IntoIterator<Item = [f64; 3]>,
+) -> usize {
+    let ray_width = roi.resolution / roi.z_max;
+    let offset = roi.x_min / ray_width;
+    let rays = ((roi.x_max - roi.x_min) / ray_width) as usize;
+    let ray_of = |x: f64, z: f64| geom::round_half_even(x / z / ray_width - offset);
+    let mut reach = vec![0.0f64; rays];
+    for [x, _, z] in points {
+        let r = ray_of(x, z);
+        // The reference keeps rays 1 .. rays - 1 and points in front of the camera.
+        if z > 0.0 && r > 0.0 && r < rays as f64 {
+            let d = &mut reach[r as usize];
+            *d = d.max(z);
+        }
+    }
+    let mut hidden = 0;
+    for row in 0..roi.rows() {
+        for col in 0..roi.cols() {
+            if !mask.get(row, col) {
+                continue;
+            }
+            let [x, z] = roi.cell_center(row, col);
+            let r = ray_of(x, z);
+            let seen = r >= 0.0 && (r as usize) < rays && reach[r as usize] >= z;
+            if !seen {
+                mask.set(row, col, false);
+                hidden += 1;
+            }
+        }
+    }
+    hidden
+}
+
 /// Margin (metres) added around connector bounding boxes when grouping them.
 const GROUP_MARGIN: f64 = 2.0;
 
@@ -1001,6 +1044,31 @@ mod tests {
             assert!((o.yaw - FRAC_PI_2).abs() < 1e-9, "{}", o.yaw);
         }
         assert_eq!(g.stats.objects_per_class[0], ("car".to_owned(), 2));
+    }
+
+    #[test]
+    fn lidar_returns_bound_what_is_visible_on_their_ray() {
+        let roi = Roi::default();
+        let fov = fov_mask(&roi, &level_rig().intrinsics);
+        // A wall 20 m ahead, returns every 5 cm from x = -5 to 5 m; nothing elsewhere.
+        let wall = (0..=200).map(|i| [-5.0 + 0.05 * f64::from(i), 0.0, 20.0]);
+        let mut mask = fov.clone();
+        let hidden = occlude_by_lidar(&mut mask, &roi, wall);
+        assert_eq!(mask.count() + hidden, fov.count());
+        let vis = |x: f64, z: f64| {
+            let (r, c) = roi.cell_of([x, z]).expect("in the grid");
+            mask.get(r, c)
+        };
+        assert!(
+            vis(0.0, 10.0) && vis(0.0, 19.9) && vis(2.0, 15.0),
+            "in front of the wall"
+        );
+        assert!(!vis(0.0, 20.5) && !vis(0.0, 45.0), "behind the wall");
+        assert!(!vis(10.0, 30.0), "a ray without returns");
+        // Returns behind the camera or on rays outside the grid change nothing.
+        let mut m = fov.clone();
+        let none = occlude_by_lidar(&mut m, &roi, [[0.0, 0.0, -30.0], [1e3, 0.0, 1.0]]);
+        assert_eq!((m.count(), none), (0, fov.count()));
     }
 
     #[test]

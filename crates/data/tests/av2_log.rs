@@ -381,3 +381,85 @@ fn camera_images_must_be_named_by_distinct_timestamps() {
     assert_eq!(source.sample_keys(), vec![key.clone()]);
     assert_eq!(source.image_path(&key), Some(cams.join("42.jpg").as_path()));
 }
+
+#[test]
+fn a_lidar_sweep_occludes_what_lies_behind_its_returns() {
+    use arrow_array::{ArrayRef, Float32Array, RecordBatch};
+    use std::sync::Arc;
+    let real = read_log();
+    let ts = real.poses.timestamps[real.poses.len() / 2];
+    let sweep = real
+        .annotations
+        .as_ref()
+        .expect("annotated")
+        .nearest(ts)
+        .expect("a sweep")
+        .0;
+    // A wall 20 m ahead of the camera at the frame, from x = -5 to 5 m, 2 m high,
+    // written in the ego frame at the sweep.
+    let camera_from_sweep =
+        real.camera_from_city(ts).expect("pose") * real.poses.at(sweep).expect("pose");
+    let sweep_from_camera = camera_from_sweep.inverse();
+    let (mut xs, mut ys, mut zs) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..=200 {
+        for j in 0..=4 {
+            let p = sweep_from_camera
+                * Point3::new(-5.0 + 0.05 * f64::from(i), 1.0 - 0.5 * f64::from(j), 20.0);
+            xs.push(p.x as f32);
+            ys.push(p.y as f32);
+            zs.push(p.z as f32);
+        }
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join(LOG_ID);
+    link_log(&dir);
+    let lidar = dir.join("sensors/lidar");
+    std::fs::create_dir_all(&lidar).expect("mkdir");
+    let col = |v: Vec<f32>| -> ArrayRef { Arc::new(Float32Array::from(v)) };
+    let batch = RecordBatch::try_from_iter([("x", col(xs)), ("y", col(ys)), ("z", col(zs))])
+        .expect("batch");
+    let file = std::fs::File::create(lidar.join(format!("{sweep}.feather"))).expect("create");
+    let mut w = arrow_ipc::writer::FileWriter::try_new(file, &batch.schema()).expect("writer");
+    w.write(&batch).expect("write");
+    w.finish().expect("finish");
+
+    let log = Av2Log::read(&dir).expect("log");
+    assert_eq!(log.lidar_sweeps, vec![sweep]);
+    let options = Av2Options::default();
+    let v = log
+        .lidar_visibility(ts, &options)
+        .expect("reads")
+        .expect("a sweep");
+    assert_eq!(v.sweep_ns, sweep);
+    let gt = log.ground_truth(ts, &options).expect("gt");
+    assert_eq!(v.mask.count() + v.occluded, gt.visibility.count());
+    let roi = Roi::default();
+    let vis = |x: f64, z: f64| {
+        let (r, c) = roi.cell_of([x, z]).expect("in the grid");
+        v.mask.get(r, c)
+    };
+    assert!(vis(0.0, 10.0) && vis(3.0, 19.0), "in front of the wall");
+    assert!(!vis(0.0, 25.0) && !vis(-3.0, 40.0), "behind the wall");
+    assert!(!vis(10.0, 30.0), "no returns on that ray");
+    // A frame far from the sweep gets none.
+    let far = real.poses.timestamps[0];
+    assert_eq!(log.lidar_visibility(far, &options).expect("reads"), None);
+    // Through the source: the mask of the sample is the lidar's.
+    jpeg(&dir.join(format!("sensors/cameras/ring_front_center/{ts}.jpg")));
+    let source = Av2Source::open(&dir, options.clone()).expect("open");
+    let key = format!("{LOG_ID}_{ts}");
+    let SampleOutcome::Ready(s) = source.prepare(&key).expect("prepare") else {
+        panic!("expected a sample");
+    };
+    assert_eq!(s.visibility, Some(v.mask));
+    // A sweep file that is not a feather is an error naming it.
+    std::fs::write(lidar.join(format!("{sweep}.feather")), "garbage").expect("write");
+    let e = log
+        .lidar_visibility(ts, &options)
+        .expect_err("corrupt sweep")
+        .to_string();
+    assert!(
+        e.contains(&format!("{sweep}.feather")) && e.contains("not a readable feather"),
+        "{e}"
+    );
+}

@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{
-    Float32Type, Float64Type, Int8Type, Int16Type, Int32Type, Int64Type, UInt8Type, UInt16Type,
-    UInt32Type, UInt64Type,
+    Float16Type, Float32Type, Float64Type, Int8Type, Int16Type, Int32Type, Int64Type, UInt8Type,
+    UInt16Type, UInt32Type, UInt64Type,
 };
 use arrow_array::{Array, RecordBatch};
 use arrow_ipc::reader::FileReader;
@@ -148,13 +148,16 @@ impl Table {
         )
     }
 
-    /// Column `name` as `f64` (stored as `double` or `float`); values must be finite.
+    /// Column `name` as `f64` (stored as `double`, `float` or `halffloat`); values must be
+    /// finite.
     pub fn f64_column(&self, name: &str) -> Result<Vec<f64>, DataError> {
         self.each(name, |row, a, i| {
             let v = if let Some(p) = a.as_primitive_opt::<Float64Type>() {
                 p.value(i)
             } else if let Some(p) = a.as_primitive_opt::<Float32Type>() {
                 f64::from(p.value(i))
+            } else if let Some(p) = a.as_primitive_opt::<Float16Type>() {
+                p.value(i).to_f64()
             } else {
                 return Err(self.wrong_type(name, "floating-point numbers", a));
             };

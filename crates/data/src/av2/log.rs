@@ -24,7 +24,8 @@ use super::{Av2Options, FRONT_CAMERA, category_class};
 use crate::dataset::{DataError, Split};
 use crate::groundtruth::{
     GtStats, LANE_RESOLUTION, MIN_VISIBLE_CELLS, NEAR_DISTANCE, ViewGrid, discretise,
-    fit_centerline, fov_mask, object_from_corners, object_in_view, successor_edges,
+    fit_centerline, fov_mask, object_from_corners, object_in_view, occlude_by_lidar,
+    successor_edges,
 };
 
 /// File of the ego poses, in a log directory.
@@ -35,6 +36,9 @@ pub const EXTRINSICS_FILE: &str = "calibration/egovehicle_SE3_sensor.feather";
 pub const INTRINSICS_FILE: &str = "calibration/intrinsics.feather";
 /// File of the 3D box annotations, in a log directory.
 pub const ANNOTATIONS_FILE: &str = "annotations.feather";
+/// Directory of the lidar sweeps (`<timestamp_ns>.feather`, points x y z in the ego frame
+/// at the sweep), in a log directory.
+pub const LIDAR_DIR: &str = "sensors/lidar";
 
 /// A rigid transform (rotation then translation), f64.
 pub type Pose = Isometry3<f64>;
@@ -300,19 +304,7 @@ impl Annotations {
 
     /// The sweep nearest to `timestamp_ns` (the earlier one on a tie) and its boxes.
     pub fn nearest(&self, timestamp_ns: i64) -> Option<(i64, &[Cuboid])> {
-        let i = match self.sweeps.binary_search(&timestamp_ns) {
-            Ok(i) => i,
-            Err(0) => 0,
-            Err(i) if i == self.sweeps.len() => i - 1,
-            Err(i) => {
-                let (a, b) = (self.sweeps[i - 1], self.sweeps[i]);
-                if timestamp_ns - a <= b - timestamp_ns {
-                    i - 1
-                } else {
-                    i
-                }
-            }
-        };
+        let i = nearest_index(&self.sweeps, timestamp_ns)?;
         let range = self.ranges.get(i)?.clone();
         Some((self.sweeps[i], &self.cuboids[range]))
     }
@@ -348,6 +340,65 @@ pub struct Av2Log {
     pub camera: CameraCalibration,
     /// The boxes, `None` when the log has no `annotations.feather` (the test split).
     pub annotations: Option<Annotations>,
+    /// Timestamps of the lidar sweeps in `sensors/lidar/`, increasing (none when the log
+    /// comes without them).
+    pub lidar_sweeps: Vec<i64>,
+}
+
+/// The lidar-based visibility of a frame ([`Av2Log::lidar_visibility`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LidarVisibility {
+    /// The FOV mask less the cells the lidar does not see.
+    pub mask: Mask,
+    /// The sweep used.
+    pub sweep_ns: i64,
+    /// FOV cells found occluded.
+    pub occluded: usize,
+}
+
+/// The points `x y z` (metres, ego frame at the sweep) of a lidar sweep file.
+pub fn read_lidar_points(path: &Path) -> Result<Vec<Point3>, DataError> {
+    let t = Table::read(path)?;
+    let (x, y, z) = (t.f64_column("x")?, t.f64_column("y")?, t.f64_column("z")?);
+    Ok((0..t.rows()).map(|i| [x[i], y[i], z[i]]).collect())
+}
+
+/// The sweep timestamps of a log's `sensors/lidar/*.feather`, increasing.
+fn find_sweeps(log_dir: &Path) -> Result<Vec<i64>, DataError> {
+    let dir = log_dir.join(LIDAR_DIR);
+    if !dir.is_dir() {
+        return Ok(Vec::new());
+    }
+    let read_err = |error| DataError::Read {
+        path: dir.clone(),
+        error,
+    };
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(&dir).map_err(read_err)? {
+        let p = e.map_err(read_err)?.path();
+        if p.extension().and_then(|e| e.to_str()) != Some("feather") {
+            continue;
+        }
+        let ts = p
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .and_then(|s| s.parse::<i64>().ok())
+            .ok_or_else(|| invalid(&p, "", "expected a sweep named <timestamp_ns>.feather"))?;
+        out.push(ts);
+    }
+    out.sort_unstable();
+    out.dedup();
+    Ok(out)
+}
+
+/// The element of the increasing `v` nearest to `t` (the earlier one on a tie).
+fn nearest_index(v: &[i64], t: i64) -> Option<usize> {
+    match v.binary_search(&t) {
+        Ok(i) => Some(i),
+        Err(0) => (!v.is_empty()).then_some(0),
+        Err(i) if i == v.len() => Some(i - 1),
+        Err(i) => Some(if t - v[i - 1] <= v[i] - t { i - 1 } else { i }),
+    }
 }
 
 /// The ground truth of one frame.
@@ -355,7 +406,8 @@ pub struct Av2Log {
 pub struct Av2GroundTruth {
     /// Lanes, edges and objects (metres, the camera's BEV frame); the token is empty.
     pub scene: Scene,
-    /// The horizontal-FOV mask on the ROI grid.
+    /// The horizontal-FOV mask on the ROI grid (see [`Av2Log::lidar_visibility`] for the
+    /// occlusion).
     pub visibility: Mask,
     /// Map id of each lane of the scene.
     pub lane_ids: Vec<i64>,
@@ -398,7 +450,9 @@ impl Av2Log {
         } else {
             None
         };
+        let lidar_sweeps = find_sweeps(log_dir)?;
         Ok(Av2Log {
+            lidar_sweeps,
             id,
             dir: log_dir.to_path_buf(),
             split: split_of(log_dir),
@@ -408,6 +462,47 @@ impl Av2Log {
             camera,
             annotations,
         })
+    }
+
+    /// The visibility of the frame at `timestamp_ns` from the lidar sweep nearest in time
+    /// (within [`Av2Options::max_sweep_gap_ns`]): the FOV mask less the cells beyond the
+    /// deepest return on their ray (PON's occlusion, as the reference code; the points are
+    /// moved from the ego frame at the sweep to the camera at the frame). `None` without
+    /// such a sweep, or without the ego poses of the frame and the sweep.
+    pub fn lidar_visibility(
+        &self,
+        timestamp_ns: i64,
+        options: &Av2Options,
+    ) -> Result<Option<LidarVisibility>, DataError> {
+        let Some(i) = nearest_index(&self.lidar_sweeps, timestamp_ns) else {
+            return Ok(None);
+        };
+        let sweep = self.lidar_sweeps[i];
+        let (Some(camera_from_city), Some(city_from_sweep)) =
+            (self.camera_from_city(timestamp_ns), self.poses.at(sweep))
+        else {
+            return Ok(None);
+        };
+        if (sweep - timestamp_ns).abs() > options.max_sweep_gap_ns {
+            return Ok(None);
+        }
+        let path = self.dir.join(LIDAR_DIR).join(format!("{sweep}.feather"));
+        let points = read_lidar_points(&path)?;
+        let to_camera = camera_from_city * city_from_sweep;
+        let mut mask = fov_mask(&options.roi, &self.camera.intrinsics);
+        let occluded = occlude_by_lidar(
+            &mut mask,
+            &options.roi,
+            points.iter().map(|p| {
+                let q = to_camera * NPoint3::new(p[0], p[1], p[2]);
+                [q.x, q.y, q.z]
+            }),
+        );
+        Ok(Some(LidarVisibility {
+            mask,
+            sweep_ns: sweep,
+            occluded,
+        }))
     }
 
     /// `camera <- city` at `timestamp_ns`, if the log has the ego pose then.

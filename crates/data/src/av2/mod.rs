@@ -15,7 +15,7 @@
 //! | visible cells, 10-cell rule, fit | the synthetic world's helpers: the centerline cut into steps of at most 0.25 m, cells of the ROI grid inside the horizontal FOV, lanes with fewer than 10 visible cells dropped, 3 control points in travel order |
 //! | incidence | the map's `successors`, restricted to kept lanes |
 //! | objects | the boxes of the annotated lidar sweep nearest in time (within [`Av2Options::max_sweep_gap_ns`]), moved from the ego frame at the sweep to the camera at the frame through the city frame; the 4 bottom corners; kept when a corner's cell is in ROI ∩ FOV; class by [`CATEGORY_CLASSES`] |
-//! | visibility | the horizontal-FOV mask (no lidar occlusion) |
+//! | visibility | the horizontal-FOV mask, less the cells beyond the deepest lidar return on their ray when the log has its sweeps (`sensors/lidar/<timestamp_ns>.feather`, the one nearest in time; PON's occlusion, as the reference code) |
 //! | camera | `ring_front_center` intrinsics (portrait 1550 × 2048; distortion not applied), scaled when the image on disk is a resized copy; height, pitch and roll relative to the ego frame's ground plane |
 //! | split | the log's parent directory: `train`, `val`; `test` and anything else are unassigned |
 //! | traffic | right-hand (all six AV2 cities are in the US) |
@@ -29,7 +29,9 @@ pub mod log;
 pub mod map;
 pub mod source;
 
-pub use log::{Annotations, Av2GroundTruth, Av2Log, CameraCalibration, Cuboid, EgoPoses, Pose};
+pub use log::{
+    Annotations, Av2GroundTruth, Av2Log, CameraCalibration, Cuboid, EgoPoses, LidarVisibility, Pose,
+};
 pub use map::{Av2Map, LaneSegment, LaneType};
 pub use source::Av2Source;
 

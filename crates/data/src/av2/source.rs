@@ -300,6 +300,11 @@ impl PrepareSource for Av2Source {
             return skipped(SKIP_IMAGE_ASPECT);
         };
         let (pitch, roll) = log.camera.pitch_roll();
+        // The lidar's occlusion where the log has its sweeps, else the FOV alone.
+        let visibility = match log.lidar_visibility(*ts, &self.options)? {
+            Some(v) => v.mask,
+            None => gt.visibility,
+        };
         let mut scene = gt.scene;
         scene.token = key.to_owned();
         Ok(SampleOutcome::Ready(PreparedSample {
@@ -312,7 +317,7 @@ impl PrepareSource for Av2Source {
             roll,
             left_hand_traffic: false,
             scene,
-            visibility: Some(gt.visibility),
+            visibility: Some(visibility),
         }))
     }
 }
