@@ -330,6 +330,31 @@ fn a_missing_file_is_an_error_naming_it() {
         e.contains("city_SE3_egovehicle.feather") && e.contains("found none"),
         "{e}"
     );
+    // A val log without its annotations.
+    let dir = tmp.path().join("val").join(LOG_ID);
+    link_log(&dir);
+    std::fs::remove_file(dir.join("annotations.feather")).expect("unlink");
+    let e = Av2Log::read(&dir)
+        .expect_err("unannotated val log")
+        .to_string();
+    assert!(
+        e.contains("annotations.feather") && e.contains("a val log must have"),
+        "{e}"
+    );
+    // The same log in test/ is fine, without objects.
+    let test_dir = tmp.path().join("test").join(LOG_ID);
+    std::fs::create_dir_all(test_dir.parent().expect("parent")).expect("mkdir");
+    std::fs::rename(&dir, &test_dir).expect("move");
+    let log = Av2Log::read(&test_dir).expect("unannotated test log");
+    assert_eq!(
+        (log.split, log.annotations.is_none()),
+        (Split::Unassigned, true)
+    );
+    let ts = log.poses.timestamps[0];
+    let gt = log
+        .ground_truth(ts, &Av2Options::default())
+        .expect("a frame");
+    assert!(gt.scene.objects.is_empty() && gt.sweep_ns.is_none());
     // A log without its intrinsics, and one without its map.
     for (missing, expect) in [
         ("calibration", "egovehicle_SE3_sensor.feather"),

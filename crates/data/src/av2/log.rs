@@ -338,7 +338,8 @@ pub struct Av2Log {
     pub poses: EgoPoses,
     /// The front camera.
     pub camera: CameraCalibration,
-    /// The boxes, `None` when the log has no `annotations.feather` (the test split).
+    /// The boxes, `None` when the log has no `annotations.feather` (allowed for the test
+    /// split and logs of no split only).
     pub annotations: Option<Annotations>,
     /// Timestamps of the lidar sweeps in `sensors/lidar/`, increasing (none when the log
     /// comes without them).
@@ -445,17 +446,27 @@ impl Av2Log {
         let poses = EgoPoses::read(&log_dir.join(POSES_FILE))?;
         let camera = CameraCalibration::read(log_dir, FRONT_CAMERA)?;
         let ann_path = log_dir.join(ANNOTATIONS_FILE);
+        let split = split_of(log_dir);
         let annotations = if ann_path.exists() {
             Some(Annotations::read(&ann_path)?)
-        } else {
+        } else if split == Split::Unassigned {
             None
+        } else {
+            // Train and val logs are annotated: a missing file is a broken copy.
+            return Err(DataError::Read {
+                path: ann_path,
+                error: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    format!("a {} log must have its annotations", split.name()),
+                ),
+            });
         };
         let lidar_sweeps = find_sweeps(log_dir)?;
         Ok(Av2Log {
             lidar_sweeps,
             id,
             dir: log_dir.to_path_buf(),
-            split: split_of(log_dir),
+            split,
             map,
             centerlines,
             poses,
