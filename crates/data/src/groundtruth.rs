@@ -277,6 +277,8 @@ pub(crate) struct ViewGrid<'a> {
     /// Per cell, the last lane that counted it (distinct cells per lane).
     stamp: Vec<u32>,
     lane: u32,
+    /// The visible points of the current lane (normalised).
+    points: Vec<Point>,
 }
 
 impl<'a> ViewGrid<'a> {
@@ -287,7 +289,37 @@ impl<'a> ViewGrid<'a> {
             fov,
             stamp: vec![u32::MAX; roi.rows() * roi.cols()],
             lane: 0,
+            points: Vec::new(),
         }
+    }
+
+    /// The GT centerline of one map lane from its points (BEV frame, metres, travel
+    /// order), by SPEC §4.3-4: its [visible](Self::visible) part, fitted with
+    /// [`fit_centerline`]. `None` for a lane with fewer than [`MIN_VISIBLE_CELLS`] visible
+    /// cells (counted in `stats.lanes_too_few_cells` when it has some) or whose fit fails
+    /// (`stats.lanes_unfitted`); a kept lane's cell count goes to `stats.visible_cells`.
+    pub(crate) fn centerline(
+        &mut self,
+        points: impl IntoIterator<Item = Point>,
+        fit: Parametrisation,
+        stats: &mut GtStats,
+    ) -> Option<Centerline> {
+        let mut visible = std::mem::take(&mut self.points);
+        let cells = self.visible(points, &mut visible);
+        let kept = if cells < MIN_VISIBLE_CELLS {
+            if cells > 0 {
+                stats.lanes_too_few_cells += 1;
+            }
+            None
+        } else if let Some(c) = fit_centerline(&visible, self.roi, fit) {
+            stats.visible_cells.push(cells);
+            Some(c)
+        } else {
+            stats.lanes_unfitted += 1;
+            None
+        };
+        self.points = visible;
+        kept
     }
 
     /// The visible part of one lane: of its points (BEV frame, metres, in travel order),
@@ -364,6 +396,20 @@ where
         edges.extend(succ.iter().map(|&j| [i, j]));
     }
     edges
+}
+
+/// Sets the graph counts of `stats` (edges, forks, merges) from the scene's `edges`
+/// among `lanes` lanes.
+pub(crate) fn count_graph(edges: &[[usize; 2]], lanes: usize, stats: &mut GtStats) {
+    let mut succs = vec![0usize; lanes];
+    let mut preds = vec![0usize; lanes];
+    for &[i, j] in edges {
+        succs[i] += 1;
+        preds[j] += 1;
+    }
+    stats.edges = edges.len();
+    stats.forks = succs.iter().filter(|&&s| s >= 2).count();
+    stats.merges = preds.iter().filter(|&&p| p >= 2).count();
 }
 
 /// Whether an object with these footprint corners (BEV frame) is in view: a corner lies in
@@ -545,7 +591,6 @@ pub fn ground_truth(
     let mut kept_index = vec![usize::MAX; world.lanes.len()];
     let mut kept_map_ids = Vec::new();
     let mut lanes = Vec::new();
-    let mut visible: Vec<Point> = Vec::new();
     let near =
         |p: &Point| (p[0] - rig.position[0]).abs() + (p[1] - rig.position[1]).abs() < NEAR_DISTANCE;
     for (li, lane) in world.lanes.iter().enumerate() {
@@ -557,20 +602,11 @@ pub fn ground_truth(
             .into_iter()
             .filter(near)
             .map(|p| tf.apply(p));
-        let cells = grid.visible(points, &mut visible);
-        if cells < MIN_VISIBLE_CELLS {
-            if cells > 0 {
-                stats.lanes_too_few_cells += 1;
-            }
-            continue;
-        }
-        let Some(centerline) = fit_centerline(&visible, roi, fit) else {
-            stats.lanes_unfitted += 1;
+        let Some(centerline) = grid.centerline(points, fit, &mut stats) else {
             continue;
         };
         kept_index[li] = lanes.len();
         kept_map_ids.push(li);
-        stats.visible_cells.push(cells);
         lanes.push(centerline);
     }
     stats.lanes_kept = lanes.len();
@@ -582,15 +618,7 @@ pub fn ground_truth(
             .iter()
             .filter_map(|&s| kept_index.get(s).copied())
     }));
-    let mut succs = vec![0usize; lanes.len()];
-    let mut preds = vec![0usize; lanes.len()];
-    for &[i, j] in &edges {
-        succs[i] += 1;
-        preds[j] += 1;
-    }
-    stats.forks = succs.iter().filter(|&&s| s >= 2).count();
-    stats.edges = edges.len();
-    stats.merges = preds.iter().filter(|&&p| p >= 2).count();
+    count_graph(&edges, lanes.len(), &mut stats);
     stats.connectors = kept_map_ids
         .iter()
         .filter(|&&li| matches!(world.lanes[li].kind, LaneKind::Connector(_)))

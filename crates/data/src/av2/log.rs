@@ -23,9 +23,8 @@ use super::map::{Av2Map, LaneSegment, Point3};
 use super::{Av2Options, FRONT_CAMERA, category_class};
 use crate::dataset::{DataError, Split};
 use crate::groundtruth::{
-    GtStats, LANE_RESOLUTION, MIN_VISIBLE_CELLS, NEAR_DISTANCE, ViewGrid, discretise,
-    fit_centerline, fov_mask, object_from_corners, object_in_view, occlude_by_lidar,
-    successor_edges,
+    GtStats, LANE_RESOLUTION, NEAR_DISTANCE, ViewGrid, count_graph, discretise, fov_mask,
+    object_from_corners, object_in_view, occlude_by_lidar, successor_edges,
 };
 
 /// File of the ego poses, in a log directory.
@@ -548,27 +547,18 @@ impl Av2Log {
         let mut kept_index = vec![usize::MAX; self.map.lanes.len()];
         let mut kept = Vec::new();
         let mut lanes = Vec::new();
-        let mut visible = Vec::new();
         for (li, (lane, center)) in self.map.lanes.iter().zip(&self.centerlines).enumerate() {
             if !options.uses(lane.lane_type) || !center.iter().any(near) {
                 continue;
             }
             stats.lanes_near += 1;
             let line: Vec<Point> = center.iter().map(bev).collect();
-            let cells = grid.visible(discretise(&line, LANE_RESOLUTION), &mut visible);
-            if cells < MIN_VISIBLE_CELLS {
-                if cells > 0 {
-                    stats.lanes_too_few_cells += 1;
-                }
-                continue;
-            }
-            let Some(centerline) = fit_centerline(&visible, roi, options.fit) else {
-                stats.lanes_unfitted += 1;
+            let points = discretise(&line, LANE_RESOLUTION);
+            let Some(centerline) = grid.centerline(points, options.fit, &mut stats) else {
                 continue;
             };
             kept_index[li] = lanes.len();
             kept.push(li);
-            stats.visible_cells.push(cells);
             lanes.push(centerline);
         }
         let edges = successor_edges(kept.iter().map(|&li| {
@@ -577,15 +567,8 @@ impl Av2Log {
                 .iter()
                 .filter_map(|&id| self.map.index_of(id).map(|j| kept_index[j]))
         }));
-        let (mut outs, mut ins) = (vec![0usize; lanes.len()], vec![0usize; lanes.len()]);
-        for &[i, j] in &edges {
-            outs[i] += 1;
-            ins[j] += 1;
-        }
         stats.lanes_kept = lanes.len();
-        stats.edges = edges.len();
-        stats.forks = outs.iter().filter(|&&n| n >= 2).count();
-        stats.merges = ins.iter().filter(|&&n| n >= 2).count();
+        count_graph(&edges, lanes.len(), &mut stats);
         stats.connectors = kept
             .iter()
             .filter(|&&li| self.map.lanes[li].is_intersection)
