@@ -317,6 +317,22 @@ fn a_log_directory_with_images_goes_through_prepare() {
     // A finished run is not redone.
     let again = run_prepare(&source, &out, &PrepareOptions::default(), &|_, _| {}).expect("again");
     assert!(again.already_done);
+    // Two threads, one sample per chunk (the logs are shared between threads): the same
+    // dataset, byte for byte.
+    let out2 = tmp.path().join("out2");
+    let parallel = PrepareOptions {
+        threads: 2,
+        chunk_size: 1,
+        ..PrepareOptions::default()
+    };
+    let fresh = Av2Source::open(&root, Av2Options::default()).expect("open");
+    let summary2 = run_prepare(&fresh, &out2, &parallel, &|_, _| {}).expect("parallel run");
+    assert_eq!(summary2.samples, 3);
+    for file in ["samples.jsonl", "dataset.json"] {
+        let a = std::fs::read(out.join(file)).expect("read");
+        let b = std::fs::read(out2.join(file)).expect("read");
+        assert!(a == b, "{file} differs between 1 and 2 threads");
+    }
 }
 
 #[test]
