@@ -111,8 +111,13 @@ fn the_lane_graph_in_view_follows_the_map() {
     let mut frames_with_edges = 0;
     let mut checked_points = 0;
     let mut off = Vec::new();
-    // Every 50th pose of the log.
-    for &ts in log.poses.timestamps.iter().step_by(50) {
+    // Every 50th pose of the log (every pose with BEVGRAPH_HEAVY_TESTS=1).
+    let step = if std::env::var_os("BEVGRAPH_HEAVY_TESTS").is_some() {
+        1
+    } else {
+        50
+    };
+    for &ts in log.poses.timestamps.iter().step_by(step) {
         let gt = match log.ground_truth(ts, &options) {
             Ok(gt) => gt,
             Err(reason) => {

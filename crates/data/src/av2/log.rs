@@ -125,7 +125,7 @@ pub struct CameraCalibration {
     /// Focal lengths, principal point and image size (pixels).
     pub intrinsics: Pinhole,
     /// Radial distortion `k1, k2, k3` (not applied: the ground truth uses the pinhole
-    /// model, as the reference code).
+    /// model, as the reference code and av2-api's own `PinholeCamera` do).
     pub distortion: [f64; 3],
 }
 
