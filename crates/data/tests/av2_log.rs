@@ -509,3 +509,35 @@ fn a_lidar_sweep_occludes_what_lies_behind_its_returns() {
         "{e}"
     );
 }
+
+#[test]
+fn an_image_of_another_shape_is_skipped_and_a_full_size_one_keeps_the_camera() {
+    let log = read_log();
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join(LOG_ID);
+    link_log(&dir);
+    let cams = dir.join("sensors/cameras/ring_front_center");
+    std::fs::create_dir_all(&cams).expect("mkdir");
+    let n = log.poses.len();
+    let (a, b) = (log.poses.timestamps[n / 2], log.poses.timestamps[n / 2 + 1]);
+    // Landscape instead of portrait.
+    image::RgbImage::new(1024, 775)
+        .save(cams.join(format!("{a}.jpg")))
+        .expect("jpeg");
+    image::RgbImage::new(1550, 2048)
+        .save(cams.join(format!("{b}.jpg")))
+        .expect("jpeg");
+    let source = Av2Source::open(&dir, Av2Options::default()).expect("open");
+    match source.prepare(&format!("{LOG_ID}_{a}")).expect("prepare") {
+        SampleOutcome::Skipped { reason, .. } => {
+            assert_eq!(reason, data::av2::source::SKIP_IMAGE_ASPECT);
+        }
+        other => panic!("expected a skip, got {other:?}"),
+    }
+    let SampleOutcome::Ready(s) = source.prepare(&format!("{LOG_ID}_{b}")).expect("prepare") else {
+        panic!("expected a sample");
+    };
+    assert_eq!(s.camera, log.camera.intrinsics);
+    assert_eq!(s.split, Split::Unassigned);
+    assert!((s.camera_height - log.camera.height()).abs() < 1e-12);
+}
