@@ -11,9 +11,9 @@
 //!
 //! ```
 //! use burn::prelude::*;
-//! use train::{HungarianMatcher, MatcherConfig, SampleTargets};
+//! use train::{HungarianMatcher, LossWeights, MatcherConfig, SampleTargets, SetCriterion};
 //!
-//! let device = Device::flex();
+//! let device = Device::flex().autodiff();
 //! let cfg = model::StsuConfig::tiny();
 //! let net = cfg.init(&device);
 //! let [h, w] = cfg.input_size;
@@ -27,14 +27,20 @@
 //! let targets = [SampleTargets::from_scene(&gt, &roi, &cfg.class_list()?, 3)?];
 //!
 //! let matcher = HungarianMatcher::new(MatcherConfig::new());
-//! let matches = matcher.forward(&out.lanes, &out.objects, &targets);
+//! let criterion = SetCriterion::new(matcher, LossWeights::new(), true);
+//! let (terms, matches) = criterion.forward(&out, &targets);
 //! assert_eq!(matches[0].lanes.len(), 1);
 //! assert!(matches[0].objects.is_empty());
+//! let values = terms.values();
+//! assert!(values.is_finite() && values.total > 0.0);
+//! let _grads = terms.total.backward();
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod criterion;
 mod matcher;
 mod targets;
 
+pub use criterion::{LossTerms, LossValues, LossWeights, SetCriterion, matched_control_error};
 pub use matcher::{CostMatrix, HungarianMatcher, MatcherConfig, SampleCosts, SampleMatch};
 pub use targets::{SampleTargets, TargetError};
