@@ -1,0 +1,135 @@
+//! Shared helpers: networks with non-trivial batch norms, inputs, and the ORT switch.
+
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+use burn::module::{Module, ModuleMapper, Param};
+use burn::prelude::*;
+use burn::tensor::Distribution;
+use model::{SampleCamera, Stsu, StsuConfig, StsuInput};
+
+/// Gives every batch norm random statistics and affine parameters (a freshly initialised
+/// one is the identity, which would hide a wrong folding).
+struct RandomBatchNorms {
+    path: Vec<String>,
+}
+
+impl ModuleMapper for RandomBatchNorms {
+    fn enter_module(&mut self, name: &str, _container_type: &str) {
+        self.path.push(name.to_owned());
+    }
+
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
+    }
+
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let name = self.path.last().cloned().unwrap_or_default();
+        let range = match name.as_str() {
+            "running_var" => Some((0.3, 2.0)),
+            "running_mean" => Some((-0.3, 0.3)),
+            // Batch and layer norms alike.
+            "gamma" => Some((0.5, 1.5)),
+            "beta" => Some((-0.3, 0.3)),
+            _ => None,
+        };
+        match range {
+            Some((lo, hi)) => param.map(|t| {
+                let shape = t.shape();
+                Tensor::random(shape, Distribution::Uniform(lo, hi), &t.device())
+            }),
+            None => param,
+        }
+    }
+}
+
+/// `cfg`'s network, seeded, with random batch-norm statistics, in inference mode.
+pub fn network(cfg: &StsuConfig, device: &Device, seed: u64) -> Stsu {
+    device.seed(seed);
+    let net = cfg.init(device);
+    net.map(&mut RandomBatchNorms { path: Vec::new() }).valid()
+}
+
+/// Two cameras that differ (intrinsics, height), given at 1600 x 900.
+pub fn camera(i: usize, left_hand_traffic: bool) -> SampleCamera {
+    SampleCamera {
+        camera: geom::Pinhole {
+            fx: 1266.4 - 100.0 * i as f64,
+            fy: 1266.4 - 90.0 * i as f64,
+            cx: 816.3 + 20.0 * i as f64,
+            cy: 491.5 - 30.0 * i as f64,
+            width: 1600,
+            height: 900,
+        },
+        height: 1.51 + 0.2 * i as f64,
+        left_hand_traffic,
+    }
+}
+
+/// A seeded random batch at `size`; sample `i` is left-hand iff `left[i]`.
+pub fn input(size: [usize; 2], left: &[bool], device: &Device, seed: u64) -> StsuInput {
+    device.seed(seed);
+    let [h, w] = size;
+    let images = Tensor::<4>::random(
+        [left.len(), 3, h, w],
+        Distribution::Uniform(0.0, 1.0),
+        device,
+    );
+    let cams: Vec<SampleCamera> = left
+        .iter()
+        .enumerate()
+        .map(|(i, &l)| camera(i, l))
+        .collect();
+    StsuInput::new(images, &cams)
+}
+
+/// The ONNX Runtime library, or `None` with a line on stderr saying the test is skipped
+/// (a failure instead when `BEVGRAPH_REQUIRE_ORT=1`, as in CI).
+pub fn ort_library(test: &str) -> Option<PathBuf> {
+    #[cfg(feature = "ort")]
+    {
+        if let Some(p) = onnx::default_library_path() {
+            return Some(p);
+        }
+    }
+    let why = if cfg!(feature = "ort") {
+        "no libonnxruntime (run scripts/fetch-onnxruntime.sh)"
+    } else {
+        "the `ort` feature is off"
+    };
+    if std::env::var("BEVGRAPH_REQUIRE_ORT").is_ok_and(|v| v == "1") {
+        panic!("{test}: BEVGRAPH_REQUIRE_ORT=1 but {why}");
+    }
+    eprintln!("SKIPPED {test}: {why}");
+    None
+}
+
+/// Whether the heavy tests run (`BEVGRAPH_HEAVY_TESTS=1`).
+pub fn heavy(test: &str) -> bool {
+    let on = std::env::var("BEVGRAPH_HEAVY_TESTS").is_ok_and(|v| v == "1");
+    if !on {
+        eprintln!("SKIPPED {test}: set BEVGRAPH_HEAVY_TESTS=1");
+    }
+    on
+}
+
+/// A tensor as host data.
+pub fn host<const D: usize>(t: Tensor<D>) -> (Vec<usize>, Vec<f32>) {
+    let shape = t.dims().to_vec();
+    let data = t
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32 data");
+    (shape, data)
+}
+
+/// The largest absolute difference of two equally shaped arrays.
+pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}

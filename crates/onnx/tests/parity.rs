@@ -1,0 +1,153 @@
+//! ONNX Runtime runs the exported graph and gives the burn model's outputs (within 1e-4)
+//! and, through the same post-processing, the same scenes. Needs libonnxruntime
+//! (`scripts/fetch-onnxruntime.sh`) and the `ort` feature; says SKIPPED otherwise (and
+//! fails when `BEVGRAPH_REQUIRE_ORT=1`).
+
+mod common;
+
+use burn::prelude::*;
+use common::{heavy, host, input, max_abs_diff, network, ort_library};
+use model::backbone::{BackboneConfig, MobileNetV2Config, ResNetConfig};
+use model::{StsuConfig, StsuOutput};
+
+/// The outputs in `onnx::OUTPUTS` order.
+fn outputs(o: StsuOutput) -> Vec<(Vec<usize>, Vec<f32>)> {
+    vec![
+        host(o.lanes.logits),
+        host(o.lanes.control),
+        host(o.lanes.assoc_features),
+        host(o.lanes.assoc_logits),
+        host(o.objects.logits),
+        host(o.objects.boxes),
+    ]
+}
+
+/// Exports `cfg`'s network, runs both engines on a mixed-traffic batch of 3 at `size`, and
+/// returns per output the largest difference between the engines and, as the scale a
+/// wrong graph would show, the largest change of burn's output between two different
+/// batches (other images, traffic sides flipped).
+#[cfg(feature = "ort")]
+fn parity(cfg: &StsuConfig, size: [usize; 2], seed: u64) -> Vec<(f32, f32)> {
+    let dev = Device::flex();
+    let net = network(cfg, &dev, seed);
+    let exported = onnx::export(
+        &net,
+        cfg,
+        &onnx::ExportOptions {
+            input_size: Some(size),
+        },
+    )
+    .expect("exports");
+    let options = onnx::EngineOptions {
+        intra_threads: 2,
+        ..onnx::EngineOptions::default()
+    };
+    let mut engine =
+        onnx::OrtEngine::from_bytes(&exported.to_bytes(), &options).expect("ORT loads the file");
+    let batch = input(size, &[false, true, false], &dev, seed + 1);
+    let reference = outputs(net.forward(batch.clone()));
+    let got = engine.run(&batch, &dev).expect("ORT runs");
+
+    // The same post-processing gives the same scenes.
+    let post = cfg.postprocess().expect("post-processing");
+    let tokens = ["a", "b", "c"];
+    let burn_scenes = post.forward(&net.forward(batch.clone()), &tokens);
+    let ort_scenes = post.forward(&got, &tokens);
+    for (a, b) in burn_scenes.iter().zip(&ort_scenes) {
+        assert_eq!(a.lanes.len(), b.lanes.len(), "{}: lane count", a.token);
+        assert_eq!(
+            a.objects.len(),
+            b.objects.len(),
+            "{}: object count",
+            a.token
+        );
+        assert_eq!(a.lanes.edges, b.lanes.edges, "{}: edges", a.token);
+    }
+
+    let got = outputs(got);
+    let other = outputs(net.forward(input(size, &[true, false, true], &dev, seed + 2)));
+    reference
+        .iter()
+        .zip(&got)
+        .zip(&other)
+        .zip(onnx::OUTPUTS)
+        .map(|((((rs, rd), (gs, gd)), (_, od)), name)| {
+            assert_eq!(rs, gs, "{name}: shape");
+            (max_abs_diff(rd, gd), max_abs_diff(rd, od))
+        })
+        .collect()
+}
+
+/// Every output within 1e-4 of burn's, and at least 100 times closer than the change a
+/// different input makes (so that a wrong graph cannot hide under the tolerance).
+#[cfg(feature = "ort")]
+fn check(name: &str, diffs: &[(f32, f32)]) {
+    for ((d, spread), out) in diffs.iter().zip(onnx::OUTPUTS) {
+        println!("{name}: {out}: max |ORT - burn| {d:.2e}, change with the input {spread:.2e}");
+        assert!(*d <= 1e-4, "{name}: {out} differs by {d}");
+        assert!(
+            *d * 100.0 <= *spread,
+            "{name}: {out} differs by {d}, the input changes it by only {spread}"
+        );
+    }
+}
+
+#[test]
+fn tiny_preset_matches_burn() {
+    if ort_library("tiny_preset_matches_burn").is_none() {
+        return;
+    }
+    #[cfg(feature = "ort")]
+    {
+        let cfg = StsuConfig::tiny();
+        check("tiny", &parity(&cfg, cfg.input_size, 21));
+    }
+}
+
+#[test]
+fn other_backbones_and_output_stride_8_match_burn() {
+    if ort_library("other_backbones_and_output_stride_8_match_burn").is_none() {
+        return;
+    }
+    #[cfg(feature = "ort")]
+    {
+        // OS 8: dilated ResNet stages and the bilinear halving of the head (Resize), and a
+        // 1-layer association classifier.
+        let mut os8 = StsuConfig::tiny();
+        os8.backbone = BackboneConfig::ResNet(
+            ResNetConfig::new(model::backbone::BlockKind::Bottleneck, [1, 1, 1, 1])
+                .with_width(4)
+                .with_output_stride(8),
+        );
+        os8.lane_head.classifier_layers = 1;
+        check("tiny, ResNet bottleneck OS 8", &parity(&os8, [72, 120], 31));
+        // MobileNetV2 (ReLU6, depthwise convolutions, inverted residuals) with the image-only
+        // and BEV-only encodings.
+        let mut mnv2 = StsuConfig::tiny();
+        mnv2.backbone = BackboneConfig::MobileNetV2(MobileNetV2Config::new().with_width_mult(0.25));
+        mnv2.position.kind = model::position::PositionEncodingKind::Bev;
+        mnv2.position.log = false;
+        check(
+            "tiny, MobileNetV2 x0.25, BEV encoding",
+            &parity(&mnv2, [64, 112], 41),
+        );
+        let mut image = StsuConfig::tiny();
+        image.position.kind = model::position::PositionEncodingKind::Image;
+        check("tiny, image encoding", &parity(&image, [64, 96], 51));
+    }
+}
+
+#[test]
+fn small_preset_at_reduced_input_matches_burn() {
+    if !heavy("small_preset_at_reduced_input_matches_burn") {
+        return;
+    }
+    if ort_library("small_preset_at_reduced_input_matches_burn").is_none() {
+        return;
+    }
+    #[cfg(feature = "ort")]
+    check(
+        "small at 224 x 400",
+        &parity(&StsuConfig::small(), [224, 400], 61),
+    );
+}
