@@ -1,0 +1,667 @@
+//! [`TrainConfig`]: everything a training run needs besides the data, read from a TOML
+//! preset (`configs/train/NAME.toml`) or from the resolved JSON a run saves
+//! (`RUN/train.json`).
+//!
+//! ```toml
+//! seed = 7
+//! batch_size = 8
+//! steps = 1200                # or: epochs = 3.0 (of the train split)
+//! eval_every = 200            # validation on the val split (0: only at the end)
+//! checkpoint_every = 100      # RUN/last (0: only at the end)
+//! eval_limit = 300            # validate on at most this many val samples (0: all)
+//! pretrained = ".cache/weights/mobilenet_v2-b0353104.pth"   # or "none"
+//!
+//! [model]                     # a preset plus overrides ...
+//! preset = "small"
+//! input_size = [128, 224]
+//! d_model = 128
+//! # ... or the whole model config: [model.full] (the JSON of a checkpoint's config.json)
+//!
+//! [matcher]                   # train::MatcherConfig fields
+//! [loss]                      # train::LossWeights fields
+//! [optimizer]                 # AdamW: lr, backbone_lr, weight_decay, clip_norm, betas
+//! [schedule]                  # kind = "constant" | "step" | "cosine", warmup_steps, ...
+//! [augment]                   # forward motion: probability, beta = [min, max] metres
+//! [loader]                    # threads, prefetch
+//! ```
+//!
+//! Unknown keys anywhere are an error that names them; so are out-of-range values.
+
+use std::path::{Path, PathBuf};
+
+use burn::config::Config as _;
+use model::StsuConfig;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::criterion::LossWeights;
+use crate::matcher::MatcherConfig;
+use crate::schedule::ScheduleConfig;
+
+/// The default location of the ImageNet MobileNetV2 weights (`scripts/fetch-weights.sh`).
+pub const DEFAULT_PRETRAINED: &str = ".cache/weights/mobilenet_v2-b0353104.pth";
+
+/// Why a training configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("{}: cannot read: {error}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        error: std::io::Error,
+    },
+    /// The file is not valid TOML / JSON, or a value has the wrong type.
+    #[error("{}: {message}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message (with the line and the key).
+        message: String,
+    },
+    /// Keys the configuration does not know.
+    #[error("{}: unknown key{} {}", path.display(), if keys.len() == 1 { "" } else { "s" }, keys.join(", "))]
+    UnknownKeys {
+        /// The file.
+        path: PathBuf,
+        /// The keys, as dotted paths (`optimizer.lr_backbone`).
+        keys: Vec<String>,
+    },
+    /// A value is out of range.
+    #[error("{}: {key}: {message}", path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The key, as a dotted path.
+        key: String,
+        /// What was expected and what was found.
+        message: String,
+    },
+}
+
+/// AdamW with a lower learning rate for the backbone and global-norm gradient clipping.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimizerConfig {
+    /// Learning rate of everything but the backbone (peak, before the schedule's factor).
+    pub lr: f64,
+    /// Learning rate of the backbone (scaled by the same schedule).
+    pub backbone_lr: f64,
+    /// Decoupled weight decay.
+    pub weight_decay: f64,
+    /// Maximum global L2 norm of the gradients (0: no clipping).
+    pub clip_norm: f64,
+    /// Adam's beta 1.
+    pub beta1: f64,
+    /// Adam's beta 2.
+    pub beta2: f64,
+    /// Adam's epsilon.
+    pub epsilon: f64,
+}
+
+impl Default for OptimizerConfig {
+    /// SPEC §7 (reference code): lr 1e-4 for the transformer and heads, 1e-5 for the
+    /// backbone, weight decay 1e-4, clipping at 0.1.
+    fn default() -> Self {
+        OptimizerConfig {
+            lr: 1e-4,
+            backbone_lr: 1e-5,
+            weight_decay: 1e-4,
+            clip_norm: 0.1,
+            beta1: 0.9,
+            beta2: 0.999,
+            epsilon: 1e-8,
+        }
+    }
+}
+
+/// The forward-motion augmentation ([`data::augment`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AugmentConfig {
+    /// Probability that a training sample is moved forward (0: never).
+    pub probability: f64,
+    /// The range `[min, max]` (metres, `0 <= min <= max`) the distance is drawn from,
+    /// uniformly.
+    pub beta: [f64; 2],
+}
+
+impl Default for AugmentConfig {
+    fn default() -> Self {
+        AugmentConfig {
+            probability: 0.0,
+            beta: [0.0, 4.0],
+        }
+    }
+}
+
+/// The data loader.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoaderConfig {
+    /// Worker threads decoding, resizing and augmenting samples (at least 1).
+    pub threads: usize,
+    /// Batches each worker may have ready ahead of the training step (at least 1).
+    pub prefetch: usize,
+}
+
+impl Default for LoaderConfig {
+    fn default() -> Self {
+        LoaderConfig {
+            threads: 1,
+            prefetch: 2,
+        }
+    }
+}
+
+/// How the model is chosen in a config file.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelSection {
+    preset: Option<String>,
+    full: Option<Value>,
+    input_size: Option<[usize; 2]>,
+    d_model: Option<usize>,
+    d_ff: Option<usize>,
+    n_heads: Option<usize>,
+    encoder_layers: Option<usize>,
+    decoder_layers: Option<usize>,
+    dropout: Option<f64>,
+    lane_queries: Option<usize>,
+    object_queries: Option<usize>,
+    aspp_channels: Option<usize>,
+    aux_loss: Option<bool>,
+    classes: Option<Vec<String>>,
+}
+
+/// The file's layout; the matcher and loss tables are burn configs, checked separately.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConfig {
+    seed: Option<u64>,
+    batch_size: Option<usize>,
+    steps: Option<u64>,
+    epochs: Option<f64>,
+    eval_every: Option<u64>,
+    checkpoint_every: Option<u64>,
+    eval_limit: Option<usize>,
+    pretrained: Option<String>,
+    model: ModelSection,
+    matcher: Option<Value>,
+    loss: Option<Value>,
+    #[serde(default)]
+    optimizer: OptimizerConfig,
+    #[serde(default)]
+    schedule: ScheduleConfig,
+    #[serde(default)]
+    augment: AugmentConfig,
+    #[serde(default)]
+    loader: LoaderConfig,
+}
+
+/// How long to train.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Duration {
+    /// This many optimizer steps.
+    Steps(u64),
+    /// This many passes over the train split (rounded up to whole steps).
+    Epochs(f64),
+}
+
+impl Duration {
+    /// The number of steps for a train split of `n_train` samples and batches of
+    /// `batch_size`.
+    pub fn steps(self, n_train: usize, batch_size: usize) -> u64 {
+        match self {
+            Duration::Steps(n) => n,
+            Duration::Epochs(e) => (e * n_train as f64 / batch_size.max(1) as f64)
+                .ceil()
+                .max(1.0) as u64,
+        }
+    }
+}
+
+/// A validated training configuration (see the module doc for the file format).
+#[derive(Clone, Debug)]
+pub struct TrainConfig {
+    /// The network (a preset with overrides, resolved).
+    pub model: StsuConfig,
+    /// ImageNet weights for the backbone (`None`: train from scratch).
+    pub pretrained: Option<PathBuf>,
+    /// Hungarian matching costs.
+    pub matcher: MatcherConfig,
+    /// Loss weights.
+    pub loss: LossWeights,
+    /// AdamW and clipping.
+    pub optimizer: OptimizerConfig,
+    /// Learning-rate schedule.
+    pub schedule: ScheduleConfig,
+    /// Forward-motion augmentation.
+    pub augment: AugmentConfig,
+    /// The data loader.
+    pub loader: LoaderConfig,
+    /// Seed of the weights, the data order and the augmentation.
+    pub seed: u64,
+    /// Samples per step.
+    pub batch_size: usize,
+    /// How long to train.
+    pub duration: Duration,
+    /// Validate every this many steps (0: only at the end).
+    pub eval_every: u64,
+    /// Save `last` every this many steps (0: only at the end).
+    pub checkpoint_every: u64,
+    /// Validate on at most this many val samples (0: all).
+    pub eval_limit: usize,
+}
+
+impl TrainConfig {
+    /// Reads a config file: TOML (`.toml`) or the resolved JSON a run saves (any other
+    /// extension).
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file and the key.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        let value = if path.extension().is_some_and(|e| e == "toml") {
+            let table: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+            serde_json::to_value(table).map_err(|e| ConfigError::Parse {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?
+        } else {
+            serde_json::from_str(&text).map_err(|e| ConfigError::Parse {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?
+        };
+        Self::from_value(value, path)
+    }
+
+    /// A config from TOML text; `origin` names it in errors.
+    ///
+    /// # Errors
+    /// As [`TrainConfig::load`].
+    pub fn from_toml_str(text: &str, origin: &Path) -> Result<Self, ConfigError> {
+        let table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let value = serde_json::to_value(table).map_err(|e| ConfigError::Parse {
+            path: origin.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Self::from_value(value, origin)
+    }
+
+    fn from_value(value: Value, path: &Path) -> Result<Self, ConfigError> {
+        let parse_err = |message: String| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message,
+        };
+        let raw: RawConfig = serde_json::from_value(value).map_err(|e| parse_err(e.to_string()))?;
+        let invalid = |key: &str, message: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            key: key.to_owned(),
+            message,
+        };
+        let model = resolve_model(&raw.model, path)?;
+        let matcher = burn_config(raw.matcher, MatcherConfig::new(), "matcher", path)?;
+        let loss = burn_config(raw.loss, LossWeights::new(), "loss", path)?;
+        let duration = match (raw.steps, raw.epochs) {
+            (Some(s), None) if s > 0 => Duration::Steps(s),
+            (None, Some(e)) if e > 0.0 && e.is_finite() => Duration::Epochs(e),
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "steps",
+                    "give either steps or epochs, not both".into(),
+                ));
+            }
+            (None, None) => {
+                return Err(invalid(
+                    "steps",
+                    "missing: give steps (optimizer steps) or epochs".into(),
+                ));
+            }
+            (s, e) => {
+                return Err(invalid(
+                    if s.is_some() { "steps" } else { "epochs" },
+                    format!(
+                        "must be positive, got {}",
+                        s.map_or_else(|| format!("{e:?}"), |s| s.to_string())
+                    ),
+                ));
+            }
+        };
+        let pretrained = match raw.pretrained.as_deref() {
+            Some("none") | Some("") => None,
+            Some(p) => Some(PathBuf::from(p)),
+            None => match model.backbone {
+                model::backbone::BackboneConfig::MobileNetV2(_) => {
+                    Some(PathBuf::from(DEFAULT_PRETRAINED))
+                }
+                model::backbone::BackboneConfig::ResNet(_) => None,
+            },
+        };
+        let cfg = TrainConfig {
+            model,
+            pretrained,
+            matcher,
+            loss,
+            optimizer: raw.optimizer,
+            schedule: raw.schedule,
+            augment: raw.augment,
+            loader: raw.loader,
+            seed: raw.seed.unwrap_or(0),
+            batch_size: raw.batch_size.unwrap_or(8),
+            duration,
+            eval_every: raw.eval_every.unwrap_or(0),
+            checkpoint_every: raw.checkpoint_every.unwrap_or(0),
+            eval_limit: raw.eval_limit.unwrap_or(0),
+        };
+        cfg.validate()
+            .map_err(|(key, message)| invalid(&key, message))?;
+        Ok(cfg)
+    }
+
+    /// Checks the ranges; `Err((key, message))`.
+    fn validate(&self) -> Result<(), (String, String)> {
+        let err = |k: &str, m: String| Err((k.to_owned(), m));
+        self.model
+            .validate()
+            .or_else(|e| err("model", e.to_string()))?;
+        if self.batch_size == 0 {
+            return err("batch_size", "must be at least 1".into());
+        }
+        let o = &self.optimizer;
+        for (k, v) in [
+            ("optimizer.lr", o.lr),
+            ("optimizer.backbone_lr", o.backbone_lr),
+            ("optimizer.weight_decay", o.weight_decay),
+            ("optimizer.clip_norm", o.clip_norm),
+            ("optimizer.epsilon", o.epsilon),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return err(k, format!("must be a finite number >= 0, got {v}"));
+            }
+        }
+        for (k, v) in [("optimizer.beta1", o.beta1), ("optimizer.beta2", o.beta2)] {
+            if !(0.0..1.0).contains(&v) {
+                return err(k, format!("must be in [0, 1), got {v}"));
+            }
+        }
+        self.schedule.validate().or_else(|(k, m)| err(&k, m))?;
+        let a = &self.augment;
+        if !(0.0..=1.0).contains(&a.probability) {
+            return err(
+                "augment.probability",
+                format!("must be in [0, 1], got {}", a.probability),
+            );
+        }
+        let [lo, hi] = a.beta;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
+            return err(
+                "augment.beta",
+                format!("must be [min, max] metres with 0 <= min <= max, got [{lo}, {hi}]"),
+            );
+        }
+        if self.loader.threads == 0 || self.loader.prefetch == 0 {
+            return err("loader", "threads and prefetch must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// The resolved configuration as JSON (every default filled in, the model as a full
+    /// table): what a run saves as `RUN/train.json` and [`TrainConfig::load`] reads back.
+    pub fn to_json(&self) -> String {
+        let model: Value =
+            serde_json::from_str(&burn::config::config_to_json(&self.model)).unwrap_or(Value::Null);
+        let burn_value = |json: String| serde_json::from_str(&json).unwrap_or(Value::Null);
+        let mut v = serde_json::json!({
+            "seed": self.seed,
+            "batch_size": self.batch_size,
+            "eval_every": self.eval_every,
+            "checkpoint_every": self.checkpoint_every,
+            "eval_limit": self.eval_limit,
+            "pretrained": self.pretrained.as_ref().map_or("none".to_owned(), |p| p.display().to_string()),
+            "model": {"full": model},
+            "matcher": burn_value(burn::config::config_to_json(&self.matcher)),
+            "loss": burn_value(burn::config::config_to_json(&self.loss)),
+            "optimizer": self.optimizer,
+            "schedule": self.schedule,
+            "augment": self.augment,
+            "loader": self.loader,
+        });
+        if let Value::Object(m) = &mut v {
+            match self.duration {
+                Duration::Steps(s) => m.insert("steps".into(), s.into()),
+                Duration::Epochs(e) => m.insert("epochs".into(), e.into()),
+            };
+        }
+        serde_json::to_string_pretty(&v).unwrap_or_default()
+    }
+}
+
+/// The model of a `[model]` section: a preset (or a full config) with the overrides.
+fn resolve_model(m: &ModelSection, path: &Path) -> Result<StsuConfig, ConfigError> {
+    let invalid = |key: &str, message: String| ConfigError::Invalid {
+        path: path.to_path_buf(),
+        key: key.to_owned(),
+        message,
+    };
+    let mut cfg = match (&m.preset, &m.full) {
+        (Some(name), None) => {
+            StsuConfig::preset(name).map_err(|e| invalid("model.preset", e.to_string()))?
+        }
+        (None, Some(full)) => {
+            let cfg = StsuConfig::load_binary(full.to_string().as_bytes())
+                .map_err(|e| invalid("model.full", e.to_string()))?;
+            let back: Value =
+                serde_json::from_str(&burn::config::config_to_json(&cfg)).unwrap_or(Value::Null);
+            let unknown = unknown_keys(full, &back, "model.full");
+            if !unknown.is_empty() {
+                return Err(ConfigError::UnknownKeys {
+                    path: path.to_path_buf(),
+                    keys: unknown,
+                });
+            }
+            cfg
+        }
+        _ => {
+            return Err(invalid(
+                "model",
+                format!(
+                    "give exactly one of preset (one of {}) or full (a whole model config)",
+                    model::PRESETS.join(", ")
+                ),
+            ));
+        }
+    };
+    if let Some(v) = m.input_size {
+        cfg.input_size = v;
+    }
+    let t = &mut cfg.transformer;
+    if let Some(v) = m.d_model {
+        t.d_model = v;
+    }
+    if let Some(v) = m.d_ff {
+        t.d_ff = v;
+    }
+    if let Some(v) = m.n_heads {
+        t.n_heads = v;
+    }
+    if let Some(v) = m.encoder_layers {
+        t.num_encoder_layers = v;
+    }
+    if let Some(v) = m.decoder_layers {
+        t.num_decoder_layers = v;
+    }
+    if let Some(v) = m.dropout {
+        t.dropout = v;
+    }
+    if let Some(v) = m.lane_queries {
+        cfg.num_lane_queries = v;
+    }
+    if let Some(v) = m.object_queries {
+        cfg.num_object_queries = v;
+    }
+    if let Some(v) = m.aspp_channels {
+        cfg.head.aspp.channels = v;
+    }
+    if let Some(v) = m.aux_loss {
+        cfg.aux_loss = v;
+    }
+    if let Some(v) = &m.classes {
+        cfg.classes = v.clone();
+    }
+    Ok(cfg)
+}
+
+/// A burn `Config` from a table laid over `defaults` (absent: the defaults), with its
+/// unknown keys an error.
+fn burn_config<C: burn::config::Config>(
+    table: Option<Value>,
+    defaults: C,
+    section: &str,
+    path: &Path,
+) -> Result<C, ConfigError> {
+    let mut merged: Value =
+        serde_json::from_str(&burn::config::config_to_json(&defaults)).unwrap_or(Value::Null);
+    if let Some(table) = table {
+        let unknown = unknown_keys(&table, &merged, section);
+        if !unknown.is_empty() {
+            return Err(ConfigError::UnknownKeys {
+                path: path.to_path_buf(),
+                keys: unknown,
+            });
+        }
+        if let (Value::Object(m), Value::Object(t)) = (&mut merged, table) {
+            m.extend(t);
+        }
+    }
+    C::load_binary(merged.to_string().as_bytes()).map_err(|e| ConfigError::Invalid {
+        path: path.to_path_buf(),
+        key: section.to_owned(),
+        message: e.to_string(),
+    })
+}
+
+/// The keys of `given` (dotted paths under `prefix`) that `known` lacks, recursively.
+fn unknown_keys(given: &Value, known: &Value, prefix: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    if let (Value::Object(g), Value::Object(k)) = (given, known) {
+        for (key, v) in g {
+            let p = format!("{prefix}.{key}");
+            match k.get(key) {
+                None => out.push(p),
+                Some(kv) => out.extend(unknown_keys(v, kv, &p)),
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<TrainConfig, ConfigError> {
+        TrainConfig::from_toml_str(text, Path::new("t.toml"))
+    }
+
+    const MINIMAL: &str = "steps = 10\n[model]\npreset = \"tiny\"\n";
+
+    #[test]
+    fn minimal_config_gets_the_defaults() {
+        let c = parse(MINIMAL).expect("valid");
+        assert_eq!(c.duration, Duration::Steps(10));
+        assert_eq!(c.batch_size, 8);
+        assert_eq!(c.optimizer, OptimizerConfig::default());
+        assert_eq!(
+            c.pretrained, None,
+            "tiny has a ResNet backbone: no default weights"
+        );
+        let small = parse("steps = 1\n[model]\npreset = \"small\"\n").expect("valid");
+        assert_eq!(small.pretrained, Some(PathBuf::from(DEFAULT_PRETRAINED)));
+    }
+
+    #[test]
+    fn overrides_apply() {
+        let c = parse(
+            "epochs = 2.0\n[model]\npreset = \"small\"\ninput_size = [128, 224]\nd_model = 128\nencoder_layers = 2\ndecoder_layers = 2\nlane_queries = 50\naspp_channels = 64\n",
+        )
+        .expect("valid");
+        assert_eq!(c.model.input_size, [128, 224]);
+        assert_eq!(c.model.transformer.d_model, 128);
+        assert_eq!(c.model.num_lane_queries, 50);
+        assert_eq!(c.model.head.aspp.channels, 64);
+        assert_eq!(c.duration.steps(100, 8), 25);
+    }
+
+    #[test]
+    fn unknown_keys_are_named() {
+        let e = parse("steps = 1\nbatchsize = 3\n[model]\npreset = \"tiny\"\n").expect_err("bad");
+        assert!(e.to_string().contains("batchsize"), "{e}");
+        let e = parse("steps = 1\n[model]\npreset = \"tiny\"\n[optimizer]\nlr_backbone = 1e-5\n")
+            .expect_err("bad");
+        assert!(e.to_string().contains("lr_backbone"), "{e}");
+        let e = parse("steps = 1\n[model]\npreset = \"tiny\"\n[matcher]\ncost_klass = 1.0\n")
+            .expect_err("bad");
+        assert_eq!(e.to_string(), "t.toml: unknown key matcher.cost_klass");
+        let e = parse("steps = 1\n[model]\npreset = \"tiny\"\ndmodel = 3\n").expect_err("bad");
+        assert!(e.to_string().contains("dmodel"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        for (text, key) in [
+            ("[model]\npreset = \"tiny\"\n", "steps"),
+            (
+                "steps = 1\nepochs = 1.0\n[model]\npreset = \"tiny\"\n",
+                "steps",
+            ),
+            (
+                "steps = 1\nbatch_size = 0\n[model]\npreset = \"tiny\"\n",
+                "batch_size",
+            ),
+            ("steps = 1\n[model]\npreset = \"huge\"\n", "model.preset"),
+            (
+                "steps = 1\n[model]\npreset = \"tiny\"\nd_model = 36\n",
+                "model",
+            ),
+            (
+                "steps = 1\n[model]\npreset = \"tiny\"\n[augment]\nbeta = [2.0, 1.0]\n",
+                "augment.beta",
+            ),
+            (
+                "steps = 1\n[model]\npreset = \"tiny\"\n[optimizer]\nlr = -1.0\n",
+                "optimizer.lr",
+            ),
+        ] {
+            match parse(text) {
+                Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{text}"),
+                other => panic!("{text}: expected Invalid({key}), got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn resolved_json_round_trips() {
+        let c = parse("steps = 5\nseed = 3\n[model]\npreset = \"tiny\"\nd_model = 64\n[augment]\nprobability = 0.5\n")
+            .expect("valid");
+        let dir = tempfile::tempdir().expect("tmp");
+        let p = dir.path().join("train.json");
+        std::fs::write(&p, c.to_json()).expect("write");
+        let back = TrainConfig::load(&p).expect("reads back");
+        assert_eq!(back.to_json(), c.to_json());
+        assert_eq!(back.model.transformer.d_model, 64);
+        assert_eq!(back.seed, 3);
+    }
+}

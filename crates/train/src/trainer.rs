@@ -1,0 +1,551 @@
+//! The training loop (SPEC §7): AdamW with a lower backbone learning rate, global-norm
+//! gradient clipping, the [`crate::schedule`], the multi-threaded [`crate::loader`], a NaN
+//! guard, a JSON-lines log, periodic validation with the `stsu-v1` metrics, and `best` /
+//! `last` checkpoints that a resumed run continues from exactly ([`crate::run`]).
+//!
+//! # Determinism
+//!
+//! Everything random is a function of the seed and the step: the initial weights (the
+//! device seeded once before the model is built), the batches ([`crate::loader`]) and the
+//! dropout masks (the device re-seeded at every step). A resumed run therefore computes the
+//! same steps as an uninterrupted one, up to the determinism of the backend's kernels.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use burn::lr_scheduler::module_lr_scheduler::ModuleLrScheduler;
+use burn::module::{Module, ModuleVisitor, Param, ParamGroup};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use data::dataset::{Dataset, Split};
+use geom::Mask;
+use model::Stsu;
+use scene::Scene;
+use serde::Serialize;
+
+use crate::config::{OptimizerConfig, TrainConfig};
+use crate::criterion::{LossValues, SetCriterion};
+use crate::loader::{Loader, LoaderError, LoaderSettings, prepare_sample};
+use crate::matcher::HungarianMatcher;
+use crate::run::{BEST, LAST, RunDir, RunError, TrainState};
+
+/// Why training stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The dataset cannot be opened.
+    #[error(transparent)]
+    Data(#[from] data::dataset::DataError),
+    /// The dataset does not fit the model.
+    #[error("{}: {message}", path.display())]
+    Mismatch {
+        /// The dataset directory.
+        path: PathBuf,
+        /// What does not fit.
+        message: String,
+    },
+    /// The pretrained weights are missing.
+    #[error(
+        "pretrained backbone weights {} not found: run scripts/fetch-weights.sh (it writes .cache/weights/), or set `pretrained = \"none\"` in the config to train from scratch",
+        path.display()
+    )]
+    MissingWeights {
+        /// The expected file.
+        path: PathBuf,
+    },
+    /// The pretrained weights do not load.
+    #[error(transparent)]
+    Pretrained(#[from] model::pretrained::PretrainedError),
+    /// A sample cannot be loaded.
+    #[error(transparent)]
+    Loader(#[from] LoaderError),
+    /// The run directory or a checkpoint.
+    #[error(transparent)]
+    Run(#[from] RunError),
+    /// The NaN guard.
+    #[error(
+        "step {step}: the {term} is {value}; training stopped (lower optimizer.lr or raise optimizer.clip_norm; the last checkpoint is intact)"
+    )]
+    NonFinite {
+        /// The step (0-based).
+        step: u64,
+        /// Which quantity: a loss term (`loss lane_class`, ...) or `gradient norm`.
+        term: String,
+        /// Its value.
+        value: f64,
+    },
+    /// The evaluation failed.
+    #[error("validation at step {step}: {message}")]
+    Eval {
+        /// The step.
+        step: u64,
+        /// The evaluator's message.
+        message: String,
+    },
+}
+
+/// Options of one run that are not part of the config.
+#[derive(Clone, Debug, Default)]
+pub struct TrainOptions {
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Continue from `RUN/last`.
+    pub resume: bool,
+}
+
+/// One step's log line.
+#[derive(Clone, Debug, Serialize)]
+pub struct StepRecord {
+    /// Always `"step"`.
+    pub kind: &'static str,
+    /// The step (0-based).
+    pub step: u64,
+    /// The learning rate of the transformer and heads.
+    pub lr: f64,
+    /// The learning rate of the backbone.
+    pub backbone_lr: f64,
+    /// The global gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Samples per second of this step (loading wait included).
+    pub samples_per_s: f64,
+    /// Seconds of this step.
+    pub step_s: f64,
+    /// Seconds the step waited for its batch.
+    pub wait_s: f64,
+    /// The loss terms.
+    pub loss: LossValues,
+}
+
+/// One evaluation's log line.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalRecord {
+    /// Always `"eval"`.
+    pub kind: &'static str,
+    /// Steps done when it ran.
+    pub step: u64,
+    /// Validation samples.
+    pub samples: usize,
+    /// Seconds it took.
+    pub seconds: f64,
+    /// M-F (0 when the val split has no lanes).
+    pub m_f: f64,
+    /// The detection ratio.
+    pub detection: f64,
+    /// C-IoU.
+    pub c_iou: f64,
+    /// Object mIoU.
+    pub miou: f64,
+    /// Whether this is the best M-F so far (saved as `best`).
+    pub best: bool,
+    /// The full `stsu-v1` report.
+    pub report: serde_json::Value,
+}
+
+/// What the caller sees while training runs (the CLI draws a progress bar).
+pub trait Observer {
+    /// Training starts at `first` of `total` steps.
+    fn start(&mut self, _first: u64, _total: u64) {}
+    /// A step finished.
+    fn step(&mut self, _record: &StepRecord) {}
+    /// A validation finished.
+    fn eval(&mut self, _record: &EvalRecord) {}
+    /// A checkpoint was saved (`last` or `best`) after `step` steps.
+    fn checkpoint(&mut self, _name: &str, _step: u64) {}
+}
+
+/// An [`Observer`] that ignores everything.
+pub struct Silent;
+impl Observer for Silent {}
+
+/// What a finished run reports.
+#[derive(Clone, Debug)]
+pub struct TrainSummary {
+    /// Steps done in total.
+    pub steps: u64,
+    /// The step it started at (0, or the resumed step).
+    pub first_step: u64,
+    /// The last step's losses.
+    pub last_loss: Option<LossValues>,
+    /// The best M-F and its step.
+    pub best: Option<(f64, u64)>,
+    /// Mean samples per second over the steps of this invocation.
+    pub samples_per_s: f64,
+}
+
+/// Global-norm gradient clipping (as `torch.nn.utils.clip_grad_norm_`): the L2 norm over
+/// every gradient of `module`; when above `max_norm` (> 0) every gradient is scaled by
+/// `max_norm / (norm + 1e-6)`. Returns the gradients and the norm before clipping.
+pub fn clip_global_norm<M: Module>(
+    module: &M,
+    mut grads: GradientsParams,
+    max_norm: f64,
+) -> (GradientsParams, f64) {
+    struct SquaredNorm<'a> {
+        grads: &'a GradientsParams,
+        sum: Option<Tensor<1>>,
+    }
+    impl ModuleVisitor for SquaredNorm<'_> {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.get::<D>(p.id) {
+                let s = g.square().sum();
+                self.sum = Some(match self.sum.take() {
+                    Some(acc) => acc + s,
+                    None => s,
+                });
+            }
+        }
+    }
+    struct Scale<'a> {
+        grads: &'a mut GradientsParams,
+        factor: f32,
+    }
+    impl ModuleVisitor for Scale<'_> {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.remove::<D>(p.id) {
+                self.grads.register(p.id, g * self.factor);
+            }
+        }
+    }
+    let mut v = SquaredNorm {
+        grads: &grads,
+        sum: None,
+    };
+    module.visit(&mut v);
+    let norm = v
+        .sum
+        .map_or(0.0, |s| f64::from(s.sqrt().into_scalar::<f32>()));
+    if max_norm > 0.0 && norm > max_norm && norm.is_finite() {
+        let factor = (max_norm / (norm + 1e-6)) as f32;
+        module.visit(&mut Scale {
+            grads: &mut grads,
+            factor,
+        });
+    }
+    (grads, norm)
+}
+
+/// AdamW of `o` (clipping is done by [`clip_global_norm`], not by the optimizer).
+pub fn optimizer(o: &OptimizerConfig) -> ModuleOptimizer {
+    AdamWConfig::new()
+        .with_beta_1(o.beta1 as f32)
+        .with_beta_2(o.beta2 as f32)
+        .with_epsilon(o.epsilon as f32)
+        .with_weight_decay(o.weight_decay as f32)
+        .init()
+}
+
+/// The per-group learning rates of one step: `lr` for everything, `backbone_lr` for the
+/// parameters under `backbone`.
+fn learning_rates(
+    lr: f64,
+    backbone_lr: f64,
+) -> burn::lr_scheduler::module_lr_scheduler::ModuleLearningRate {
+    ModuleLrScheduler::new(lr)
+        .with_group(ParamGroup::from_predicate("backbone."), backbone_lr)
+        .step()
+}
+
+/// A seed for `(seed, step)`.
+fn step_seed(seed: u64, step: u64) -> u64 {
+    let mut r = geom::Rng::new(seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    r.next_u64()
+}
+
+/// The validation samples, prepared once.
+struct ValSet {
+    pixels: Vec<Vec<f32>>,
+    cameras: Vec<model::SampleCamera>,
+    gt: Vec<Scene>,
+    masks: Vec<Option<Mask>>,
+}
+
+impl ValSet {
+    fn load(ds: &Dataset, limit: usize, input_size: [usize; 2]) -> Result<Self, TrainError> {
+        let mut v = ValSet {
+            pixels: Vec::new(),
+            cameras: Vec::new(),
+            gt: Vec::new(),
+            masks: Vec::new(),
+        };
+        let limit = if limit == 0 { usize::MAX } else { limit };
+        for r in ds
+            .samples
+            .iter()
+            .filter(|r| r.split == Split::Val)
+            .take(limit)
+        {
+            let s = prepare_sample(ds, r, input_size, 0.0)?;
+            v.pixels.push(s.pixels);
+            v.cameras.push(s.camera);
+            v.masks.push(ds.load_mask(r)?);
+            let mut gt = r.scene.clone();
+            gt.visibility = None;
+            v.gt.push(gt);
+        }
+        Ok(v)
+    }
+}
+
+/// Trains `cfg` on the dataset in `data_dir` into `opts.run_dir` (see the module doc).
+/// With `opts.resume` the run continues from `RUN/last` (its optimizer state, step and
+/// best score); `cfg` should then be the run's own `train.json` (the caller may change the
+/// number of steps).
+///
+/// # Errors
+/// [`TrainError`]: the dataset, the weights, a sample, the run directory, the NaN guard.
+pub fn train(
+    cfg: &TrainConfig,
+    data_dir: &Path,
+    opts: &TrainOptions,
+    observer: &mut dyn Observer,
+) -> Result<TrainSummary, TrainError> {
+    let ds = Arc::new(Dataset::open(data_dir)?);
+    let mismatch = |message: String| TrainError::Mismatch {
+        path: data_dir.to_path_buf(),
+        message,
+    };
+    let classes = cfg
+        .model
+        .class_list()
+        .map_err(|e| mismatch(e.to_string()))?;
+    if ds.classes.names() != classes.names() {
+        return Err(mismatch(format!(
+            "the dataset has the classes {:?}, the model {:?}; set model.classes in the config",
+            ds.classes.names(),
+            classes.names()
+        )));
+    }
+    let num_control = cfg.model.lane_head.num_control_points;
+    if ds.meta.bezier.control_points != num_control {
+        return Err(mismatch(format!(
+            "the dataset's lanes have {} control points, the model predicts {num_control}",
+            ds.meta.bezier.control_points
+        )));
+    }
+    let train_idx: Vec<usize> = (0..ds.samples.len())
+        .filter(|&i| ds.samples[i].split == Split::Train)
+        .collect();
+    if train_idx.is_empty() {
+        return Err(mismatch("no samples in the train split".into()));
+    }
+    let total = cfg.duration.steps(train_idx.len(), cfg.batch_size);
+
+    let mut run = RunDir::open(&opts.run_dir, opts.resume)?;
+    let device = Device::default();
+    let ad = device.clone().autodiff();
+    let mut optim = optimizer(&cfg.optimizer);
+    let (mut model, mut state) = if opts.resume {
+        let state = run.load_state(LAST)?;
+        let (model, _) = model::checkpoint::load(&run.path(LAST), &ad).map_err(RunError::from)?;
+        optim = run.load_optimizer(optim)?;
+        run.load_log(state.step)?;
+        (model, state)
+    } else {
+        ad.seed(cfg.seed);
+        let mut model = cfg.model.init(&ad);
+        if let Some(p) = &cfg.pretrained {
+            if !p.is_file() {
+                return Err(TrainError::MissingWeights { path: p.clone() });
+            }
+            model::pretrained::load_backbone(&mut model, p)?;
+        }
+        let state = TrainState {
+            step: 0,
+            best: None,
+            samples_seen: 0,
+        };
+        (model, state)
+    };
+    run.save_config(&cfg.to_json())?;
+
+    let criterion = SetCriterion::new(
+        HungarianMatcher::new(cfg.matcher.clone()),
+        cfg.loss.clone(),
+        cfg.model.aux_loss,
+    );
+    let val = if cfg.eval_every > 0 || total > state.step {
+        Some(ValSet::load(&ds, cfg.eval_limit, cfg.model.input_size)?)
+    } else {
+        None
+    };
+    let settings = LoaderSettings {
+        input_size: cfg.model.input_size,
+        batch_size: cfg.batch_size,
+        seed: cfg.seed,
+        threads: cfg.loader.threads,
+        prefetch: cfg.loader.prefetch,
+        augment: cfg.augment.clone(),
+        classes,
+        num_control,
+    };
+    let first = state.step;
+    observer.start(first, total);
+    let mut loader = Loader::start(ds.clone(), Arc::new(train_idx), settings, first, total);
+    let mut last_loss = None;
+    let mut last_flush = Instant::now();
+    let t_run = Instant::now();
+    let mut trained = 0u64;
+    while state.step < total {
+        let step = state.step;
+        let t0 = Instant::now();
+        let batch = match loader.next_batch() {
+            Some(b) => b?,
+            None => break,
+        };
+        let wait_s = t0.elapsed().as_secs_f64();
+        ad.seed(step_seed(cfg.seed, step));
+        let output = model.forward(batch.to_input(&ad));
+        let (terms, _) = criterion.forward(&output, &batch.targets);
+        let values = terms.values();
+        guard(step, &values)?;
+        let grads = GradientsParams::from_grads(terms.total.backward(), &model);
+        let (grads, grad_norm) = clip_global_norm(&model, grads, cfg.optimizer.clip_norm);
+        if !grad_norm.is_finite() {
+            return Err(TrainError::NonFinite {
+                step,
+                term: "gradient norm".into(),
+                value: grad_norm,
+            });
+        }
+        let factor = cfg.schedule.factor(step, total);
+        let (lr, backbone_lr) = (
+            cfg.optimizer.lr * factor,
+            cfg.optimizer.backbone_lr * factor,
+        );
+        model = optim.step(learning_rates(lr, backbone_lr), model, grads);
+        state.step += 1;
+        state.samples_seen += batch.len() as u64;
+        trained += 1;
+        let step_s = t0.elapsed().as_secs_f64();
+        let record = StepRecord {
+            kind: "step",
+            step,
+            lr,
+            backbone_lr,
+            grad_norm,
+            samples_per_s: batch.len() as f64 / step_s.max(1e-9),
+            step_s,
+            wait_s,
+            loss: values,
+        };
+        run.log(serde_json::to_string(&record).unwrap_or_default());
+        observer.step(&record);
+        last_loss = Some(values);
+
+        let done = state.step == total;
+        let eval_now = done || (cfg.eval_every > 0 && state.step % cfg.eval_every == 0);
+        if let (true, Some(v)) = (eval_now, &val) {
+            let rec = evaluate(&model, cfg, v, &mut state)?;
+            run.log(serde_json::to_string(&rec).unwrap_or_default());
+            if rec.best {
+                run.save_checkpoint(BEST, &model, &cfg.model, None, &state)?;
+                observer.checkpoint(BEST, state.step);
+            }
+            observer.eval(&rec);
+        }
+        if done || (cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0) {
+            // The log first: it never runs ahead of a checkpoint that a resume would redo.
+            run.flush_log()?;
+            run.save_checkpoint(LAST, &model, &cfg.model, Some(&optim), &state)?;
+            observer.checkpoint(LAST, state.step);
+            last_flush = Instant::now();
+        } else if last_flush.elapsed().as_secs_f64() > 5.0 {
+            run.flush_log()?;
+            last_flush = Instant::now();
+        }
+    }
+    run.flush_log()?;
+    let secs = t_run.elapsed().as_secs_f64();
+    Ok(TrainSummary {
+        steps: state.step,
+        first_step: first,
+        last_loss,
+        best: state.best,
+        samples_per_s: (trained * cfg.batch_size as u64) as f64 / secs.max(1e-9),
+    })
+}
+
+/// The NaN guard: the first non-finite loss term.
+fn guard(step: u64, v: &LossValues) -> Result<(), TrainError> {
+    for (name, value) in [
+        ("lane_class", v.lane_class),
+        ("lane_control", v.lane_control),
+        ("association", v.association),
+        ("object_class", v.object_class),
+        ("object_center", v.object_center),
+        ("object_size", v.object_size),
+        ("object_angle", v.object_angle),
+        ("aux_total", v.aux_total),
+        ("total", v.total),
+    ] {
+        if !value.is_finite() {
+            return Err(TrainError::NonFinite {
+                step,
+                term: format!("loss {name}"),
+                value,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Validation: the model (without autodiff, dropout off) on the val set, post-processed
+/// and scored with `stsu-v1`; updates `state.best`.
+fn evaluate(
+    model: &Stsu,
+    cfg: &TrainConfig,
+    val: &ValSet,
+    state: &mut TrainState,
+) -> Result<EvalRecord, TrainError> {
+    let t0 = Instant::now();
+    let step = state.step;
+    let eval_err = |message: String| TrainError::Eval { step, message };
+    let net = model.valid();
+    let post = cfg
+        .model
+        .postprocess()
+        .map_err(|e| eval_err(e.to_string()))?;
+    let device = Device::default();
+    let [h, w] = cfg.model.input_size;
+    let mut pred = Vec::with_capacity(val.gt.len());
+    let n = val.gt.len();
+    let mut start = 0;
+    while start < n {
+        let end = (start + cfg.batch_size).min(n);
+        let pixels: Vec<f32> = val.pixels[start..end].concat();
+        let images =
+            Tensor::<4>::from_data(TensorData::new(pixels, [end - start, 3, h, w]), &device);
+        let out = net.forward(model::StsuInput::new(images, &val.cameras[start..end]));
+        let tokens: Vec<&str> = val.gt[start..end]
+            .iter()
+            .map(|s| s.token.as_str())
+            .collect();
+        pred.extend(post.forward(&out, &tokens));
+        start = end;
+    }
+    let report = eval::evaluate(
+        &val.gt,
+        &pred,
+        &val.masks,
+        &eval::Protocol::stsu_v1(),
+        &eval::EvalOptions::default(),
+    )
+    .map_err(|e| eval_err(e.to_string()))?;
+    let m_f = report.lanes.as_ref().map_or(0.0, |l| l.m_f);
+    let best = state.best.is_none_or(|(b, _)| m_f > b);
+    if best {
+        state.best = Some((m_f, step));
+    }
+    Ok(EvalRecord {
+        kind: "eval",
+        step,
+        samples: n,
+        seconds: t0.elapsed().as_secs_f64(),
+        m_f,
+        detection: report.lanes.as_ref().map_or(0.0, |l| l.detection),
+        c_iou: report.connectivity.as_ref().map_or(0.0, |c| c.iou),
+        miou: report.objects.as_ref().map_or(0.0, |o| o.miou),
+        best,
+        report: serde_json::to_value(&report).unwrap_or_default(),
+    })
+}
