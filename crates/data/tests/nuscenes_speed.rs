@@ -2,7 +2,8 @@
 //! 20 ms on one core with 1,000+ lanes, tables indexed and the map loaded). The real frame
 //! gets a generated city map around its camera: a 1.2 km × 1.2 km grid of two-way streets
 //! every 60 m, each block side one lane per direction (arcline paths with curved ends),
-//! and a connector for every turn at every junction, with connectivity.
+//! and a connector for every turn at every junction, with connectivity; the sample gets a
+//! lidar sweep of real size, so that the occlusion mask is part of the time.
 //!
 //! Heavy (it writes and parses a map of tens of megabytes): runs with
 //! `BEVGRAPH_HEAVY_TESTS=1`. The time is printed; the 20 ms bound is asserted in optimised
@@ -148,6 +149,22 @@ fn one_sample_with_a_real_size_map_is_fast() {
     let path = root.path().join("maps/expansion/singapore-onenorth.json");
     std::fs::write(&path, serde_json::to_string(&map).expect("serialise")).expect("write");
     let bytes = std::fs::metadata(&path).expect("map").len();
+    // A sweep of real size (LIDAR_TOP: 32 beams, about 34,700 points): rings of returns
+    // from 3 m to 60 m around the sensor, below it (the ground) and above (walls).
+    let mut sweep = Vec::new();
+    for beam in 0..32 {
+        let range = 3.0 + 57.0 * f64::from(beam) / 31.0;
+        let z = -1.8 + 0.1 * f64::from(beam);
+        for k in 0..1085 {
+            let a = f64::from(k) * std::f64::consts::TAU / 1085.0;
+            for v in [range * a.cos(), range * a.sin(), z, 0.0, f64::from(beam)] {
+                sweep.extend_from_slice(&(v as f32).to_le_bytes());
+            }
+        }
+    }
+    let lidar = root.path().join("samples/LIDAR_TOP/frame.pcd.bin");
+    std::fs::create_dir_all(lidar.parent().expect("parent")).expect("mkdir");
+    std::fs::write(&lidar, &sweep).expect("write sweep");
 
     let t0 = Instant::now();
     let src = NuScenesSource::open(root.path(), None, NuScenesOptions::default()).expect("opens");
@@ -162,13 +179,15 @@ fn one_sample_with_a_real_size_map_is_fast() {
         let SampleOutcome::Ready(s) = out else {
             panic!("skipped")
         };
+        let vis = s.visibility.expect("mask");
+        assert!(vis.count() > 0, "the sweep leaves cells visible");
         kept = s.scene.lanes.lanes.len();
     }
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
     eprintln!(
         "map: {lanes} lanes + {connectors} connectors ({:.1} MB), opened in {open_s:.2} s; \
-         prepare one sample: median {median:.2} ms, min {:.2} ms, max {:.2} ms ({kept} lanes in view, 69 annotations)",
+         prepare one sample: median {median:.2} ms, min {:.2} ms, max {:.2} ms ({kept} lanes in view, 69 annotations, a 34,720-point sweep)",
         bytes as f64 / 1e6,
         times[0],
         times[times.len() - 1]
