@@ -184,7 +184,8 @@ pub struct Root {
     pub dir: tempfile::TempDir,
     /// The sample token.
     pub sample: String,
-    /// The lane tokens of the map, in order: straight ahead, its connector successor.
+    /// The lane tokens that are in view, in scene order: straight ahead, its connector
+    /// successor (the map also has a too-short lane and one behind the camera).
     pub lanes: Vec<String>,
 }
 
@@ -454,6 +455,37 @@ pub fn build_root(image: &Path) -> Root {
         Connectivity {
             incoming: vec![lanes[0].clone()],
             outgoing: vec![],
+        },
+    );
+    // Two lanes that must not be in the scene: 1.5 m long 12 m ahead (fewer than 10 cells),
+    // and 20 m behind the camera; the first claims the straight lane as its successor.
+    for (token, from, to) in [("lane-short", 12.0, 13.5), ("lane-behind", -30.0, -20.0)] {
+        let (s, e) = (ahead(from), ahead(to));
+        map.lane.push(Lane {
+            token: token.into(),
+            polygon_token: "poly3".into(),
+            lane_type: "CAR".into(),
+            from_edge_line_token: "l2".into(),
+            to_edge_line_token: "l3".into(),
+            left_lane_divider_segments: vec![],
+            right_lane_divider_segments: vec![],
+        });
+        map.arcline_path_3.insert(
+            token.into(),
+            vec![ArclinePath {
+                start_pose: [s[0], s[1], yaw],
+                end_pose: [e[0], e[1], yaw],
+                shape: "RSL".into(),
+                radius: 999.999,
+                segment_length: [0.0, to - from, 0.0],
+            }],
+        );
+    }
+    map.connectivity.insert(
+        "lane-short".into(),
+        Connectivity {
+            incoming: vec![],
+            outgoing: vec![lanes[0].clone()],
         },
     );
     write_json(&root.join(format!("maps/expansion/{location}.json")), &map);
