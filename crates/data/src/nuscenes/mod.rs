@@ -29,6 +29,7 @@
 
 pub mod arcline;
 pub mod db;
+pub mod export;
 pub mod gt;
 pub mod lanes;
 pub mod map;
