@@ -13,9 +13,12 @@ mod nuscenes_common;
 
 use std::time::Instant;
 
+use data::nuscenes::export::{ExportOptions, export_synthetic};
 use data::nuscenes::map::{ArclinePath, Connectivity, Lane, LaneConnector, MapExpansion};
 use data::nuscenes::{NuScenesOptions, NuScenesSource};
 use data::prepare::{PrepareSource, SampleOutcome};
+use data::render::RenderConfig;
+use data::worldgen::WorldConfig;
 use nuscenes_common::*;
 
 fn heavy() -> bool {
@@ -194,6 +197,74 @@ fn one_sample_with_a_real_size_map_is_fast() {
     );
     assert!(lanes + connectors >= 1000);
     assert!(kept > 5, "the city is in view: {kept} lanes");
+    if !cfg!(debug_assertions) {
+        assert!(median < 20.0, "median {median} ms");
+    }
+}
+
+#[test]
+fn exported_synthetic_samples_with_a_real_size_map_are_fast() {
+    if !heavy() {
+        eprintln!("skipped: set BEVGRAPH_HEAVY_TESTS=1");
+        return;
+    }
+    // The exporter's synthetic worlds in the nuScenes format, with map-only worlds added
+    // until each location's map has 1,000+ lanes and connectors.
+    let dir = tempfile::tempdir().expect("tmp");
+    let opts = ExportOptions {
+        samples: 8,
+        seed: 5,
+        world: WorldConfig {
+            image_width: 400,
+            image_height: 224,
+            ..WorldConfig::default()
+        },
+        render: RenderConfig::plain(),
+        quality: 80,
+        map_worlds: 120,
+        threads: 2,
+        ..ExportOptions::default()
+    };
+    let summary = export_synthetic(dir.path(), &opts, &|_, _| {}).expect("export");
+    let smallest = summary
+        .locations
+        .iter()
+        .filter(|l| l.samples > 0)
+        .map(|l| l.lanes + l.lane_connectors)
+        .min()
+        .expect("a location with samples");
+    let t0 = Instant::now();
+    let src = NuScenesSource::open(dir.path(), None, NuScenesOptions::default()).expect("opens");
+    let open_s = t0.elapsed().as_secs_f64();
+    let keys = src.sample_keys();
+    let mut times = Vec::new();
+    let mut lanes = 0;
+    for _ in 0..5 {
+        for k in &keys {
+            let t = Instant::now();
+            let out = src.prepare(k).expect("prepares");
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+            if let SampleOutcome::Ready(s) = out {
+                lanes += s.scene.lanes.lanes.len();
+            }
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    eprintln!(
+        "export: {} samples, maps of {smallest}+ lanes and connectors per location \
+         ({:?}), opened in {open_s:.2} s; prepare one sample: median {median:.2} ms, \
+         max {:.2} ms ({} lanes per sample on average)",
+        keys.len(),
+        summary
+            .locations
+            .iter()
+            .map(|l| (l.location.as_str(), l.lanes + l.lane_connectors))
+            .collect::<Vec<_>>(),
+        times[times.len() - 1],
+        lanes / times.len().max(1)
+    );
+    assert!(smallest >= 1000, "maps of {smallest} lanes: add map worlds");
     if !cfg!(debug_assertions) {
         assert!(median < 20.0, "median {median} ms");
     }
