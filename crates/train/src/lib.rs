@@ -5,7 +5,12 @@
 //! - [`HungarianMatcher`]: per sample, the cost matrices of SPEC §7 batched on the device
 //!   and the exact assignment on the CPU (`lsap`);
 //! - [`SetCriterion`]: the loss terms ([`LossTerms`], weighted by [`LossWeights`]) of the
-//!   matched queries, with DETR's auxiliary decoder-layer losses.
+//!   matched queries, with DETR's auxiliary decoder-layer losses; [`matched_control_error`]
+//!   for the log.
+//!
+//! Note on the agreed API: [`LossTerms`] and [`LossValues`] carry one more field,
+//! `aux_total` (the weighted sum of the auxiliary layers' terms); the seven named terms are
+//! the last decoder layer's, unweighted, and `total = sum weight * term + aux_total`.
 //!
 //! # Example
 //!
@@ -37,14 +42,9 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-pub mod config;
 mod criterion;
-pub mod loader;
 mod matcher;
-pub mod run;
-pub mod schedule;
 mod targets;
-pub mod trainer;
 
 pub use criterion::{LossTerms, LossValues, LossWeights, SetCriterion, matched_control_error};
 pub use matcher::{CostMatrix, HungarianMatcher, MatcherConfig, SampleCosts, SampleMatch};
