@@ -42,9 +42,14 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod config;
 mod criterion;
+pub mod loader;
 mod matcher;
+pub mod run;
+pub mod schedule;
 mod targets;
+pub mod trainer;
 
 pub use criterion::{LossTerms, LossValues, LossWeights, SetCriterion, matched_control_error};
 pub use matcher::{CostMatrix, HungarianMatcher, MatcherConfig, SampleCosts, SampleMatch};
