@@ -47,6 +47,7 @@ mod compose;
 mod font;
 mod overlay;
 pub mod palette;
+pub mod report;
 mod select;
 
 #[cfg(test)]
