@@ -71,4 +71,4 @@ pub use input::{SampleCamera, StsuInput};
 pub use output::{LaneOutput, ObjectOutput, StsuOutput};
 pub use params::num_trainable_params;
 pub use postprocess::{MIN_BOX_SIDE, PostProcess, PostProcessConfig};
-pub use stsu::Stsu;
+pub use stsu::{Stage, Stsu};

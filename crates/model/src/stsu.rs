@@ -1,6 +1,9 @@
 //! The STSU network: backbone, DeepLab head, positional encoding, transformer and the lane
 //! and object branches (SPEC §6).
 
+use std::fmt;
+use std::time::{Duration, Instant};
+
 use burn::nn::conv::Conv2d;
 use burn::nn::{Embedding, EmbeddingConfig};
 use burn::prelude::*;
@@ -13,6 +16,57 @@ use crate::input::StsuInput;
 use crate::output::{LaneOutput, ObjectOutput, StsuOutput};
 use crate::position::PositionEncoding;
 use crate::transformer::Transformer;
+
+/// A stage of [`Stsu::forward`], as [`Stsu::forward_profiled`] times them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// `(x - mean) / std`.
+    Normalize,
+    /// The backbone.
+    Backbone,
+    /// The DeepLab head (ASPP) and `input_proj`.
+    Head,
+    /// The positional encoding, the query embeddings and the flattening to tokens.
+    Position,
+    /// The transformer encoder.
+    Encoder,
+    /// The transformer decoder (every layer, with the final norm).
+    Decoder,
+    /// The lane and object heads on every decoder layer returned.
+    Heads,
+}
+
+impl Stage {
+    /// Every stage, in the order they run.
+    pub const ALL: [Stage; 7] = [
+        Stage::Normalize,
+        Stage::Backbone,
+        Stage::Head,
+        Stage::Position,
+        Stage::Encoder,
+        Stage::Decoder,
+        Stage::Heads,
+    ];
+
+    /// A short lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Normalize => "normalize",
+            Stage::Backbone => "backbone",
+            Stage::Head => "aspp+proj",
+            Stage::Position => "position",
+            Stage::Encoder => "encoder",
+            Stage::Decoder => "decoder",
+            Stage::Heads => "heads",
+        }
+    }
+}
+
+impl fmt::Display for Stage {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// The network of the paper: one image to centerline and object proposals.
 ///
@@ -70,19 +124,44 @@ impl Stsu {
     ///   earlier decoder layer. The transformer sees `ceil(H / 16) x ceil(W / 16)` tokens
     ///   (28 x 50 for 448 x 800).
     pub fn forward(&self, input: StsuInput) -> StsuOutput {
+        self.run(input, &mut |_| {})
+    }
+
+    /// [`Stsu::forward`], timing each [`Stage`]: returns the outputs and the wall time of
+    /// every stage, in order. The backend must be synchronous (as `flex`) for the times
+    /// to be those of the stages; on an asynchronous one (CUDA) they are launch times.
+    pub fn forward_profiled(&self, input: StsuInput) -> (StsuOutput, Vec<(Stage, Duration)>) {
+        let mut times = Vec::with_capacity(Stage::ALL.len());
+        let mut last = Instant::now();
+        let out = self.run(input, &mut |stage| {
+            let now = Instant::now();
+            times.push((stage, now - last));
+            last = now;
+        });
+        (out, times)
+    }
+
+    /// The forward pass; `done` is called at the end of every stage.
+    fn run(&self, input: StsuInput, done: &mut dyn FnMut(Stage)) -> StsuOutput {
         let [b, _, h, w] = input.images.dims();
         let x = self.normalize(input.images);
+        done(Stage::Normalize);
         let features = self.backbone.forward(x);
+        done(Stage::Backbone);
         let src = self.input_proj.forward(self.head.forward(features.out));
+        done(Stage::Head);
         let [_, d, hf, wf] = src.dims();
         let pos = self
             .position
             .forward([hf, wf], [h, w], input.intrinsics, input.camera_height);
         let tokens = |t: Tensor<4>| t.reshape([b, d, hf * wf]).swap_dims(1, 2);
         let query_pos = self.queries(input.left_hand_traffic);
-        let out = self
-            .transformer
-            .forward(tokens(src), tokens(pos), query_pos);
+        let (src, pos) = (tokens(src), tokens(pos));
+        done(Stage::Position);
+        let memory = self.transformer.encoder.forward(src, pos.clone());
+        done(Stage::Encoder);
+        let mut hs = self.transformer.decode(query_pos, memory, pos);
+        done(Stage::Decoder);
         let n_lanes = self.query_embed.weight.dims()[0];
         let n_objects = self.object_embed.weight.dims()[0];
         let heads = |hs: Tensor<3>| -> (LaneOutput, ObjectOutput) {
@@ -91,7 +170,6 @@ impl Stsu {
                 self.object_head.forward(hs.narrow(1, n_lanes, n_objects)),
             )
         };
-        let mut hs = out.hs;
         let last = hs.pop().map(heads);
         let aux = if self.aux_loss {
             hs.into_iter().map(heads).collect()
@@ -99,10 +177,25 @@ impl Stsu {
             Vec::new()
         };
         let (lanes, objects) = last.unwrap_or_else(|| unreachable!("the decoder has a layer"));
+        done(Stage::Heads);
         StsuOutput {
             lanes,
             objects,
             aux,
+        }
+    }
+
+    /// The network with every batch norm of the backbone and the head folded into the
+    /// convolution before it, for inference: the same outputs up to rounding (within 1e-4
+    /// on the presets), fewer passes over the feature maps. Call it on the inference model
+    /// (after `valid()`, or built on a plain device); a folded model
+    /// is not for training (the batch norms no longer act) nor for saving (its
+    /// convolutions carry biases that a checkpoint of its config does not have).
+    pub fn fold_batch_norm(self) -> Self {
+        Stsu {
+            backbone: self.backbone.fold_batch_norm(),
+            head: self.head.fold_batch_norm(),
+            ..self
         }
     }
 

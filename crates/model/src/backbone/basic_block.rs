@@ -5,7 +5,7 @@ use burn::nn::{BatchNorm, BatchNormConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
-use super::conv_bn::conv;
+use super::conv_bn::{conv, fold_into, normalize};
 use super::downsample::{Downsample, DownsampleConfig};
 
 /// Configuration of a [`BasicBlock`] (two 3x3 convolutions, expansion 1).
@@ -40,6 +40,10 @@ pub struct BasicBlock {
     pub bn2: BatchNorm,
     /// Projection shortcut when the shape changes.
     pub downsample: Option<Downsample>,
+    /// Whether `bn1` / `bn2` are folded into `conv1` / `conv2`
+    /// ([`BasicBlock::fold_batch_norm`]).
+    #[module(skip)]
+    pub folded: bool,
 }
 
 impl BasicBlockConfig {
@@ -63,6 +67,7 @@ impl BasicBlockConfig {
             bn2: BatchNormConfig::new(self.planes).init(device),
             downsample: needs_projection
                 .then(|| DownsampleConfig::new(self.in_channels, out, self.stride).init(device)),
+            folded: false,
         }
     }
 }
@@ -76,8 +81,23 @@ impl BasicBlock {
             Some(d) => d.forward(x.clone()),
             None => x.clone(),
         };
-        let y = relu(self.bn1.forward(self.conv1.forward(x)));
-        let y = self.bn2.forward(self.conv2.forward(y));
+        let y = relu(normalize(&self.bn1, self.folded, self.conv1.forward(x)));
+        let y = normalize(&self.bn2, self.folded, self.conv2.forward(y));
         relu(y + identity)
+    }
+
+    /// The block with every batch norm folded into its convolution (inference only).
+    pub fn fold_batch_norm(self) -> Self {
+        if self.folded {
+            return self;
+        }
+        BasicBlock {
+            conv1: fold_into(self.conv1, &self.bn1),
+            bn1: self.bn1,
+            conv2: fold_into(self.conv2, &self.bn2),
+            bn2: self.bn2,
+            downsample: self.downsample.map(Downsample::fold_batch_norm),
+            folded: true,
+        }
     }
 }

@@ -5,7 +5,7 @@ use burn::nn::{BatchNorm, BatchNormConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
-use super::conv_bn::conv;
+use super::conv_bn::{conv, fold_into, normalize};
 use super::downsample::{Downsample, DownsampleConfig};
 
 /// Configuration of a [`Bottleneck`] (1x1 reduce, 3x3, 1x1 expand by 4; the stride sits on
@@ -44,6 +44,9 @@ pub struct Bottleneck {
     pub bn3: BatchNorm,
     /// Projection shortcut when the shape changes.
     pub downsample: Option<Downsample>,
+    /// Whether `bn1..3` are folded into `conv1..3` ([`Bottleneck::fold_batch_norm`]).
+    #[module(skip)]
+    pub folded: bool,
 }
 
 impl BottleneckConfig {
@@ -69,6 +72,7 @@ impl BottleneckConfig {
             bn3: BatchNormConfig::new(out).init(device),
             downsample: needs_projection
                 .then(|| DownsampleConfig::new(self.in_channels, out, self.stride).init(device)),
+            folded: false,
         }
     }
 }
@@ -82,9 +86,27 @@ impl Bottleneck {
             Some(d) => d.forward(x.clone()),
             None => x.clone(),
         };
-        let y = relu(self.bn1.forward(self.conv1.forward(x)));
-        let y = relu(self.bn2.forward(self.conv2.forward(y)));
-        let y = self.bn3.forward(self.conv3.forward(y));
+        let f = self.folded;
+        let y = relu(normalize(&self.bn1, f, self.conv1.forward(x)));
+        let y = relu(normalize(&self.bn2, f, self.conv2.forward(y)));
+        let y = normalize(&self.bn3, f, self.conv3.forward(y));
         relu(y + identity)
+    }
+
+    /// The block with every batch norm folded into its convolution (inference only).
+    pub fn fold_batch_norm(self) -> Self {
+        if self.folded {
+            return self;
+        }
+        Bottleneck {
+            conv1: fold_into(self.conv1, &self.bn1),
+            bn1: self.bn1,
+            conv2: fold_into(self.conv2, &self.bn2),
+            bn2: self.bn2,
+            conv3: fold_into(self.conv3, &self.bn3),
+            bn3: self.bn3,
+            downsample: self.downsample.map(Downsample::fold_batch_norm),
+            folded: true,
+        }
     }
 }

@@ -1,5 +1,6 @@
 //! Convolution + batch norm + activation, the unit every backbone is made of.
 
+use burn::module::Param;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::prelude::*;
@@ -53,6 +54,9 @@ pub struct ConvBnAct {
     /// The activation after the batch norm (a constant, not a parameter).
     #[module(skip)]
     pub activation: Activation,
+    /// Whether the batch norm is folded into `conv` ([`ConvBnAct::fold_batch_norm`]).
+    #[module(skip)]
+    pub folded: bool,
 }
 
 impl ConvBnActConfig {
@@ -72,6 +76,7 @@ impl ConvBnActConfig {
             .init(device),
             bn: BatchNormConfig::new(self.out_channels).init(device),
             activation: self.activation,
+            folded: false,
         }
     }
 }
@@ -81,12 +86,55 @@ impl ConvBnAct {
     /// - `x`: `[B, in_channels, H, W]`
     /// - returns `[B, out_channels, ceil(H / stride), ceil(W / stride)]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = self.bn.forward(self.conv.forward(x));
+        let y = normalize(&self.bn, self.folded, self.conv.forward(x));
         match self.activation {
             Activation::Relu => relu(y),
             Activation::Relu6 => relu6(y),
             Activation::Identity => y,
         }
+    }
+}
+
+impl ConvBnAct {
+    /// The block with its batch norm folded into the convolution, for inference (see
+    /// [`fold_into`]); the batch norm is kept, unused.
+    pub fn fold_batch_norm(self) -> Self {
+        if self.folded {
+            return self;
+        }
+        ConvBnAct {
+            conv: fold_into(self.conv, &self.bn),
+            bn: self.bn,
+            activation: self.activation,
+            folded: true,
+        }
+    }
+}
+
+/// `bn(y)`, or `y` when the batch norm is folded into the convolution that made `y`.
+pub(crate) fn normalize(bn: &BatchNorm, folded: bool, y: Tensor<4>) -> Tensor<4> {
+    if folded { y } else { bn.forward(y) }
+}
+
+/// `conv` with the inference-mode batch norm `bn` after it folded in: with
+/// `s = gamma / sqrt(running_var + eps)` per output channel, `bn(conv(x))` is the
+/// convolution with weights `s W` and bias `s b + beta - s running_mean` (`b` the
+/// convolution's own bias, 0 when it has none). The same numbers up to rounding, one pass
+/// over the feature map fewer. Only for inference: training would update the batch norm,
+/// not the folded weights.
+pub fn fold_into(conv: Conv2d, bn: &BatchNorm) -> Conv2d {
+    let scale = bn.gamma.val() / (bn.running_var.value() + bn.epsilon).sqrt();
+    let [cout] = scale.dims();
+    let shift = bn.beta.val() - bn.running_mean.value() * scale.clone();
+    let bias = match &conv.bias {
+        Some(b) => b.val() * scale.clone() + shift,
+        None => shift,
+    };
+    let weight = conv.weight.map(|w| w * scale.reshape([cout, 1, 1, 1]));
+    Conv2d {
+        weight,
+        bias: Some(Param::from_tensor(bias)),
+        ..conv
     }
 }
 

@@ -4,7 +4,7 @@ use burn::nn::conv::Conv2d;
 use burn::nn::{BatchNorm, BatchNormConfig};
 use burn::prelude::*;
 
-use super::conv_bn::conv;
+use super::conv_bn::{conv, fold_into, normalize};
 
 /// Configuration of a [`Downsample`]: a strided 1x1 convolution and a batch norm.
 #[derive(Config, Debug)]
@@ -26,6 +26,9 @@ pub struct Downsample {
     pub conv: Conv2d,
     /// The batch norm.
     pub bn: BatchNorm,
+    /// Whether `bn` is folded into `conv` ([`Downsample::fold_batch_norm`]).
+    #[module(skip)]
+    pub folded: bool,
 }
 
 impl DownsampleConfig {
@@ -40,6 +43,7 @@ impl DownsampleConfig {
                 device,
             ),
             bn: BatchNormConfig::new(self.out_channels).init(device),
+            folded: false,
         }
     }
 }
@@ -49,6 +53,18 @@ impl Downsample {
     /// - `x`: `[B, in_channels, H, W]`
     /// - returns `[B, out_channels, ceil(H / stride), ceil(W / stride)]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        self.bn.forward(self.conv.forward(x))
+        normalize(&self.bn, self.folded, self.conv.forward(x))
+    }
+
+    /// The shortcut with its batch norm folded into the convolution (inference only).
+    pub fn fold_batch_norm(self) -> Self {
+        if self.folded {
+            return self;
+        }
+        Downsample {
+            conv: fold_into(self.conv, &self.bn),
+            bn: self.bn,
+            folded: true,
+        }
     }
 }

@@ -4,7 +4,7 @@ use burn::nn::conv::Conv2d;
 use burn::nn::{BatchNorm, BatchNormConfig};
 use burn::prelude::*;
 
-use super::conv_bn::{Activation, ConvBnAct, ConvBnActConfig, conv};
+use super::conv_bn::{Activation, ConvBnAct, ConvBnActConfig, conv, fold_into, normalize};
 
 /// Configuration of an [`InvertedResidual`]: 1x1 expansion by `expand_ratio` (absent when
 /// it is 1), 3x3 depthwise convolution, linear 1x1 projection.
@@ -41,6 +41,9 @@ pub struct InvertedResidual {
     pub bn: BatchNorm,
     /// Whether the input is added to the output.
     pub use_residual: bool,
+    /// Whether `bn` is folded into `project` ([`InvertedResidual::fold_batch_norm`]).
+    #[module(skip)]
+    pub folded: bool,
 }
 
 impl InvertedResidualConfig {
@@ -62,6 +65,7 @@ impl InvertedResidualConfig {
             project: conv([hidden, self.out_channels], 1, 1, 1, device),
             bn: BatchNormConfig::new(self.out_channels).init(device),
             use_residual: self.stride == 1 && self.in_channels == self.out_channels,
+            folded: false,
         }
     }
 }
@@ -75,7 +79,27 @@ impl InvertedResidual {
             Some(e) => e.forward(x.clone()),
             None => x.clone(),
         };
-        let y = self.bn.forward(self.project.forward(self.dw.forward(h)));
+        let y = normalize(
+            &self.bn,
+            self.folded,
+            self.project.forward(self.dw.forward(h)),
+        );
         if self.use_residual { x + y } else { y }
+    }
+
+    /// The block with every batch norm folded into its convolution (inference only; see
+    /// [`super::conv_bn::fold_into`]).
+    pub fn fold_batch_norm(self) -> Self {
+        if self.folded {
+            return self;
+        }
+        InvertedResidual {
+            expand: self.expand.map(ConvBnAct::fold_batch_norm),
+            dw: self.dw.fold_batch_norm(),
+            project: fold_into(self.project, &self.bn),
+            bn: self.bn,
+            use_residual: self.use_residual,
+            folded: true,
+        }
     }
 }

@@ -127,6 +127,16 @@ impl MobileNetLayer {
             MobileNetLayer::InvertedResidual(b) => b.forward(x),
         }
     }
+
+    /// The layer with its batch norms folded into its convolutions (inference only).
+    pub fn fold_batch_norm(self) -> Self {
+        match self {
+            MobileNetLayer::Conv(c) => MobileNetLayer::Conv(c.fold_batch_norm()),
+            MobileNetLayer::InvertedResidual(b) => {
+                MobileNetLayer::InvertedResidual(b.fold_batch_norm())
+            }
+        }
+    }
 }
 
 /// torchvision's MobileNetV2 `features.0..=17` (without `features.18` and the classifier).
@@ -157,6 +167,18 @@ impl MobileNetV2 {
         }
         let low_level = low_level.unwrap_or_else(|| x.clone());
         BackboneFeatures { low_level, out: x }
+    }
+
+    /// The network with every batch norm folded into its convolution, for inference (see
+    /// [`super::conv_bn::fold_into`]).
+    pub fn fold_batch_norm(self) -> Self {
+        MobileNetV2 {
+            features: self
+                .features
+                .into_iter()
+                .map(MobileNetLayer::fold_batch_norm)
+                .collect(),
+        }
     }
 }
 

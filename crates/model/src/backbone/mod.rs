@@ -32,7 +32,7 @@ mod resnet;
 
 pub use basic_block::{BasicBlock, BasicBlockConfig};
 pub use bottleneck::{Bottleneck, BottleneckConfig};
-pub use conv_bn::{Activation, ConvBnAct, ConvBnActConfig};
+pub use conv_bn::{Activation, ConvBnAct, ConvBnActConfig, fold_into};
 pub use downsample::{Downsample, DownsampleConfig};
 pub use inverted_residual::{InvertedResidual, InvertedResidualConfig};
 pub use mobilenet_v2::{MobileNetLayer, MobileNetV2, MobileNetV2Config};
@@ -114,6 +114,15 @@ impl Backbone {
         match self {
             Backbone::ResNet(n) => n.forward(x),
             Backbone::MobileNetV2(n) => n.forward(x),
+        }
+    }
+
+    /// The backbone with every batch norm folded into its convolution, for inference
+    /// ([`conv_bn::fold_into`]).
+    pub fn fold_batch_norm(self) -> Self {
+        match self {
+            Backbone::ResNet(n) => Backbone::ResNet(n.fold_batch_norm()),
+            Backbone::MobileNetV2(n) => Backbone::MobileNetV2(n.fold_batch_norm()),
         }
     }
 }

@@ -10,7 +10,7 @@ use burn::tensor::activation::relu;
 use super::BackboneFeatures;
 use super::basic_block::{BasicBlock, BasicBlockConfig};
 use super::bottleneck::{Bottleneck, BottleneckConfig};
-use super::conv_bn::conv;
+use super::conv_bn::{conv, fold_into, normalize};
 
 /// The residual block type of a [`ResNet`].
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -139,6 +139,7 @@ impl ResNetConfig {
             layer2: next(),
             layer3: next(),
             layer4: next(),
+            folded: false,
         }
     }
 }
@@ -167,6 +168,14 @@ impl ResBlock {
             ResBlock::Bottleneck(b) => b.forward(x),
         }
     }
+
+    /// The block with its batch norms folded into its convolutions (inference only).
+    pub fn fold_batch_norm(self) -> Self {
+        match self {
+            ResBlock::Basic(b) => ResBlock::Basic(b.fold_batch_norm()),
+            ResBlock::Bottleneck(b) => ResBlock::Bottleneck(b.fold_batch_norm()),
+        }
+    }
 }
 
 /// A torchvision-layout ResNet without its classifier (`avgpool`, `fc`).
@@ -192,6 +201,9 @@ pub struct ResNet {
     pub layer3: Vec<ResBlock>,
     /// Stage 4 (dilated).
     pub layer4: Vec<ResBlock>,
+    /// Whether `bn1` is folded into `conv1` ([`ResNet::fold_batch_norm`]).
+    #[module(skip)]
+    pub folded: bool,
 }
 
 impl ResNet {
@@ -201,7 +213,7 @@ impl ResNet {
     ///   `out: [B, 8 * width * e, H / os, W / os]` (`e` the block expansion, `os` the output
     ///   stride; sizes rounded up at every stride)
     pub fn forward(&self, x: Tensor<4>) -> BackboneFeatures {
-        let x = relu(self.bn1.forward(self.conv1.forward(x)));
+        let x = relu(normalize(&self.bn1, self.folded, self.conv1.forward(x)));
         let x = self.maxpool.forward(x);
         let run = |x: Tensor<4>, stage: &[ResBlock]| stage.iter().fold(x, |x, b| b.forward(x));
         let low_level = run(x, &self.layer1);
@@ -209,6 +221,25 @@ impl ResNet {
         let x = run(x, &self.layer3);
         let out = run(x, &self.layer4);
         BackboneFeatures { low_level, out }
+    }
+
+    /// The network with every batch norm folded into its convolution, for inference (see
+    /// [`super::conv_bn::fold_into`]).
+    pub fn fold_batch_norm(self) -> Self {
+        if self.folded {
+            return self;
+        }
+        let fold = |v: Vec<ResBlock>| v.into_iter().map(ResBlock::fold_batch_norm).collect();
+        ResNet {
+            conv1: fold_into(self.conv1, &self.bn1),
+            bn1: self.bn1,
+            maxpool: self.maxpool,
+            layer1: fold(self.layer1),
+            layer2: fold(self.layer2),
+            layer3: fold(self.layer3),
+            layer4: fold(self.layer4),
+            folded: true,
+        }
     }
 }
 

@@ -78,4 +78,19 @@ impl Aspp {
         let y = self.project.forward(Tensor::cat(branches, 1));
         self.dropout.forward(y)
     }
+
+    /// The ASPP with every batch norm folded into its convolution (inference only).
+    pub fn fold_batch_norm(self) -> Self {
+        Aspp {
+            conv1x1: self.conv1x1.fold_batch_norm(),
+            atrous: self
+                .atrous
+                .into_iter()
+                .map(ConvBnAct::fold_batch_norm)
+                .collect(),
+            pooling: self.pooling.fold_batch_norm(),
+            project: self.project.fold_batch_norm(),
+            dropout: self.dropout,
+        }
+    }
 }

@@ -37,6 +37,14 @@ impl DeepLabHeadConfig {
 }
 
 impl DeepLabHead {
+    /// The head with every batch norm folded into its convolution (inference only).
+    pub fn fold_batch_norm(self) -> Self {
+        DeepLabHead {
+            aspp: self.aspp.fold_batch_norm(),
+            output_stride: self.output_stride,
+        }
+    }
+
     /// # Shapes
     /// - `x`: `[B, in_channels, H / os, W / os]`
     /// - returns `[B, channels, H / 16, W / 16]` (at OS 8: `floor` of half the input size)

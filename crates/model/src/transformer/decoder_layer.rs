@@ -1,6 +1,6 @@
 //! One DETR decoder layer (post-norm).
 
-use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
+use burn::nn::attention::{MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
@@ -41,6 +41,10 @@ pub struct TransformerDecoderLayer {
     pub norm3: LayerNorm,
     /// Dropout.
     pub dropout: Dropout,
+    /// Attention through the backend's fused kernel when no gradient is recorded
+    /// ([`super::attend`]; true when built).
+    #[module(skip)]
+    pub fused_attention: bool,
 }
 
 impl TransformerDecoderLayerConfig {
@@ -61,6 +65,7 @@ impl TransformerDecoderLayerConfig {
             norm2: norm(),
             norm3: norm(),
             dropout: DropoutConfig::new(self.dropout).init(),
+            fused_attention: true,
         }
     }
 }
@@ -78,19 +83,21 @@ impl TransformerDecoderLayer {
         pos: Tensor<3>,
     ) -> Tensor<3> {
         let q = tgt.clone() + query_pos.clone();
-        let attn = self
-            .self_attn
-            .forward(MhaInput::new(q.clone(), q, tgt.clone()))
-            .context;
+        let attn = super::attend(
+            self.fused_attention,
+            &self.self_attn,
+            q.clone(),
+            q,
+            tgt.clone(),
+        );
         let tgt = self.norm1.forward(tgt + self.dropout.forward(attn));
-        let cross = self
-            .multihead_attn
-            .forward(MhaInput::new(
-                tgt.clone() + query_pos,
-                memory.clone() + pos,
-                memory,
-            ))
-            .context;
+        let cross = super::attend(
+            self.fused_attention,
+            &self.multihead_attn,
+            tgt.clone() + query_pos,
+            memory.clone() + pos,
+            memory,
+        );
         let tgt = self.norm2.forward(tgt + self.dropout.forward(cross));
         let ff = self.linear2.forward(
             self.dropout

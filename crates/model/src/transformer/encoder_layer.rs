@@ -1,6 +1,6 @@
 //! One DETR encoder layer (post-norm).
 
-use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
+use burn::nn::attention::{MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
@@ -36,6 +36,10 @@ pub struct TransformerEncoderLayer {
     pub norm2: LayerNorm,
     /// Dropout.
     pub dropout: Dropout,
+    /// Attention through the backend's fused kernel when no gradient is recorded
+    /// ([`super::attend`]; true when built).
+    #[module(skip)]
+    pub fused_attention: bool,
 }
 
 impl TransformerEncoderLayerConfig {
@@ -50,6 +54,7 @@ impl TransformerEncoderLayerConfig {
             norm1: LayerNormConfig::new(self.d_model).init(device),
             norm2: LayerNormConfig::new(self.d_model).init(device),
             dropout: DropoutConfig::new(self.dropout).init(),
+            fused_attention: true,
         }
     }
 }
@@ -60,10 +65,13 @@ impl TransformerEncoderLayer {
     /// - returns `[B, L, d_model]`
     pub fn forward(&self, src: Tensor<3>, pos: Tensor<3>) -> Tensor<3> {
         let qk = src.clone() + pos;
-        let attn = self
-            .self_attn
-            .forward(MhaInput::new(qk.clone(), qk, src.clone()))
-            .context;
+        let attn = super::attend(
+            self.fused_attention,
+            &self.self_attn,
+            qk.clone(),
+            qk,
+            src.clone(),
+        );
         let src = self.norm1.forward(src + self.dropout.forward(attn));
         let ff = self.linear2.forward(
             self.dropout

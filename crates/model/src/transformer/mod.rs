@@ -7,8 +7,48 @@ mod encoder_layer;
 pub use decoder_layer::{TransformerDecoderLayer, TransformerDecoderLayerConfig};
 pub use encoder_layer::{TransformerEncoderLayer, TransformerEncoderLayerConfig};
 
+use burn::nn::attention::{MhaInput, MultiHeadAttention};
 use burn::nn::{LayerNorm, LayerNormConfig};
 use burn::prelude::*;
+use burn::tensor::module::attention;
+use burn::tensor::ops::AttentionModuleOptions;
+
+/// `mha(q, k, v).context`, computed with the backend's fused attention kernel when `fused`
+/// and no gradient is recorded (inference: dropout is off there, so the numbers are the
+/// same up to rounding), else with burn's `MultiHeadAttention::forward` (which applies the
+/// attention dropout in training).
+///
+/// # Shapes
+/// - `q`: `[B, Lq, d_model]`; `k`, `v`: `[B, Lk, d_model]` -> `[B, Lq, d_model]`
+pub fn attend(
+    fused: bool,
+    mha: &MultiHeadAttention,
+    q: Tensor<3>,
+    k: Tensor<3>,
+    v: Tensor<3>,
+) -> Tensor<3> {
+    if !fused || q.is_autodiff() {
+        return mha.forward(MhaInput::new(q, k, v)).context;
+    }
+    let [b, lq, d] = q.dims();
+    let heads = |x: Tensor<3>, linear: &burn::nn::Linear| {
+        let [_, l, _] = x.dims();
+        linear
+            .forward(x)
+            .reshape([b, l, mha.n_heads, mha.d_k])
+            .swap_dims(1, 2)
+    };
+    let context = attention(
+        heads(q, &mha.query),
+        heads(k, &mha.key),
+        heads(v, &mha.value),
+        None,
+        None,
+        AttentionModuleOptions::default(),
+    );
+    mha.output
+        .forward(context.swap_dims(1, 2).reshape([b, lq, d]))
+}
 
 /// Configuration of a [`Transformer`].
 #[derive(Config, Debug)]
@@ -140,6 +180,20 @@ pub struct TransformerOutput {
     pub memory: Tensor<3>,
 }
 
+impl Transformer {
+    /// The transformer with the fused attention kernel on or off in every layer (it is on
+    /// when built; off: burn's `MultiHeadAttention::forward`, as in training).
+    pub fn with_fused_attention(mut self, on: bool) -> Self {
+        for l in &mut self.encoder.layers {
+            l.fused_attention = on;
+        }
+        for l in &mut self.decoder.layers {
+            l.fused_attention = on;
+        }
+        self
+    }
+}
+
 /// DETR's transformer: the decoder queries start at zero and carry their learned embedding
 /// as `query_pos`.
 #[derive(Module, Debug)]
@@ -162,8 +216,23 @@ impl Transformer {
         query_pos: Tensor<3>,
     ) -> TransformerOutput {
         let memory = self.encoder.forward(src, pos.clone());
-        let tgt = query_pos.zeros_like();
-        let hs = self.decoder.forward(tgt, query_pos, memory.clone(), pos);
+        let hs = self.decode(query_pos, memory.clone(), pos);
         TransformerOutput { hs, memory }
+    }
+
+    /// The decoder part of [`Transformer::forward`]: queries starting at zero, with
+    /// `query_pos` as their positions, attending to `memory`.
+    ///
+    /// # Shapes
+    /// - `query_pos`: `[B, Q, d_model]`; `memory`, `pos`: `[B, L, d_model]`
+    /// - returns per decoder layer `[B, Q, d_model]`
+    pub fn decode(
+        &self,
+        query_pos: Tensor<3>,
+        memory: Tensor<3>,
+        pos: Tensor<3>,
+    ) -> Vec<Tensor<3>> {
+        let tgt = query_pos.zeros_like();
+        self.decoder.forward(tgt, query_pos, memory, pos)
     }
 }
