@@ -84,25 +84,27 @@ pub fn input(size: [usize; 2], left: &[bool], device: &Device, seed: u64) -> Sts
     StsuInput::new(images, &cams)
 }
 
-/// The ONNX Runtime library, or `None` with a line on stderr saying the test is skipped
-/// (a failure instead when `BEVGRAPH_REQUIRE_ORT=1`, as in CI).
+/// The ONNX Runtime library, or `None` with a line on stderr saying the test is skipped:
+/// when the `ort` feature is off (`cargo test -p onnx --features ort` runs them), or when
+/// no libonnxruntime is found, which fails instead when `BEVGRAPH_REQUIRE_ORT=1` (CI).
 pub fn ort_library(test: &str) -> Option<PathBuf> {
     #[cfg(feature = "ort")]
     {
         if let Some(p) = onnx::default_library_path() {
             return Some(p);
         }
+        let why = "no libonnxruntime (run scripts/fetch-onnxruntime.sh)";
+        if std::env::var("BEVGRAPH_REQUIRE_ORT").is_ok_and(|v| v == "1") {
+            panic!("{test}: BEVGRAPH_REQUIRE_ORT=1 but {why}");
+        }
+        eprintln!("SKIPPED {test}: {why}");
+        None
     }
-    let why = if cfg!(feature = "ort") {
-        "no libonnxruntime (run scripts/fetch-onnxruntime.sh)"
-    } else {
-        "the `ort` feature is off"
-    };
-    if std::env::var("BEVGRAPH_REQUIRE_ORT").is_ok_and(|v| v == "1") {
-        panic!("{test}: BEVGRAPH_REQUIRE_ORT=1 but {why}");
+    #[cfg(not(feature = "ort"))]
+    {
+        eprintln!("SKIPPED {test}: the `ort` feature is off (cargo test -p onnx --features ort)");
+        None
     }
-    eprintln!("SKIPPED {test}: {why}");
-    None
 }
 
 /// Whether the heavy tests run (`BEVGRAPH_HEAVY_TESTS=1`).
