@@ -190,6 +190,11 @@ fn token(table: u32, index: usize) -> String {
     format!("{table:08x}{index:024x}")
 }
 
+/// The `sample` token of exported sample `i` (world `i` of the seed).
+pub fn sample_token(i: usize) -> String {
+    token(T_SAMPLE, i)
+}
+
 // Table ids of `token`.
 const T_SCENE: u32 = 1;
 const T_SAMPLE: u32 = 2;
@@ -735,7 +740,7 @@ pub fn export_synthetic(
         let loc = location_of(g);
         let offset = offsets[i];
         let timestamp = FIRST_TIMESTAMP + i as i64 * 20_000_000;
-        let sample_token = token(T_SAMPLE, i);
+        let sample_token = self::sample_token(i);
         let log = &logs[locations.iter().position(|l| *l == loc).unwrap_or(0)];
         let file = format!(
             "samples/{CHANNEL}/{}__{CHANNEL}__{timestamp}.jpg",
