@@ -20,6 +20,79 @@ pub enum BenchCommand {
     /// per stage on one thread and end to end on all threads (in memory: no disk).
     #[command(after_help = "Example:\n  bevgraph bench synth --samples 200 --size 800x448")]
     Synth(BenchSynthArgs),
+    /// Inference latency of the network (burn, CPU), optionally per stage, with BN folded,
+    /// and side by side with the PyTorch reference (bench/stsu_torch.py).
+    #[command(after_help = BENCH_MODEL_EXAMPLES)]
+    Model(BenchModelArgs),
+}
+
+const BENCH_MODEL_EXAMPLES: &str = "\
+Examples:
+  bevgraph bench model --preset small --threads 2 --runs 10 --profile
+  bevgraph bench model --preset large --threads 1 --fold-bn \\
+      --torch-python .cache/venv-torch/bin/python --json bench-out/model/large-1t.json
+  bevgraph bench model --preset tiny --export /tmp/ref   # files for stsu_torch.py check
+
+The weights are the preset's, seeded (--seed), or a checkpoint's (--checkpoint); the input is
+a seeded random image batch with the nuScenes CAM_FRONT camera. Each run is one forward pass
+whose outputs are read back; the median and the minimum of --runs are reported after
+--warmup untimed runs. --threads N runs burn's thread pool (RAYON_NUM_THREADS) and the
+PyTorch reference (torch.set_num_threads) on N threads. With --torch-python the reference
+gets the same weights and the same input (written to --export DIR, default
+bench-out/model/<preset>-<W>x<H>) and is timed the same way; the ratio is ours / PyTorch.
+scripts/bench-model.sh runs the whole comparison (small and large, 2 and 1 threads).";
+
+/// Arguments of `bevgraph bench model`.
+#[derive(Debug, Args)]
+pub struct BenchModelArgs {
+    /// Model preset (tiny, small, large), with seeded random weights.
+    #[arg(long, default_value = "small", conflicts_with = "checkpoint")]
+    pub preset: String,
+    /// A checkpoint directory to time instead of a preset.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: Option<PathBuf>,
+    /// Input size WIDTHxHEIGHT (default: the model's, 800x448 for small and large).
+    #[arg(long, value_parser = crate::synth_cmd::parse_size)]
+    pub size: Option<(u32, u32)>,
+    /// Images per forward pass.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub batch: u64,
+    /// Timed runs (the median is reported).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub runs: u64,
+    /// Untimed runs first.
+    #[arg(long, default_value_t = 2)]
+    pub warmup: u64,
+    /// Threads for burn and the reference (0: burn's default, all cores or
+    /// RAYON_NUM_THREADS).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Seed of the weights and of the input.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Fold the batch norms into the convolutions first (Stsu::fold_batch_norm).
+    #[arg(long)]
+    pub fold_bn: bool,
+    /// Attention with burn's MultiHeadAttention::forward instead of the fused kernel
+    /// (for before / after comparisons).
+    #[arg(long)]
+    pub unfused_attention: bool,
+    /// Also report the time of each stage (backbone, ASPP, encoder, decoder, heads...).
+    #[arg(long)]
+    pub profile: bool,
+    /// Write config.json, weights.safetensors and io.safetensors (this input and our
+    /// outputs for it) for bench/stsu_torch.py into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub export: Option<PathBuf>,
+    /// Time the PyTorch reference too, with this Python (bench/setup.sh makes one).
+    #[arg(long, value_name = "PYTHON")]
+    pub torch_python: Option<PathBuf>,
+    /// The reference script.
+    #[arg(long, value_name = "FILE", default_value = "bench/stsu_torch.py")]
+    pub torch_script: PathBuf,
+    /// Write the results as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
 }
 
 /// Arguments of `bevgraph bench synth`.
@@ -71,6 +144,7 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Eval(a) => bench_eval(a),
         BenchCommand::Synth(a) => bench_synth(a),
+        BenchCommand::Model(a) => crate::bench_model::run(a),
     }
 }
 

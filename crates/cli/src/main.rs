@@ -5,6 +5,7 @@
 //! 0 on success, 1 when the work failed (bad input, I/O), 2 for a bad command line.
 
 mod bench;
+mod bench_model;
 mod eval_cmd;
 mod predict_cmd;
 mod synth_cmd;

@@ -25,6 +25,7 @@ Examples:
   bevgraph predict --checkpoint runs/small --images photos/ --out pred.jsonl --viz viz/
   bevgraph predict --checkpoint runs/small --images a.jpg b.png \\
       --camera 1266.4,1266.4,816.3,491.5,1.51 --out pred.jsonl
+  bevgraph predict --checkpoint runs/small --images frames/ --calib calib.json --out pred.jsonl
 
 With --images the token of each scene is the file stem and every image is taken with the
 camera of --camera (default: nuScenes CAM_FRONT, see --camera). With --dataset the cameras,
@@ -33,10 +34,27 @@ camera heights and traffic sides come from the samples and the tokens are theirs
 size are resized (bilinear) to the model's input size, the intrinsics scaled alike.
 --viz DIR writes DIR/<token>.png: the camera image with the predicted lanes and objects
 projected onto it, beside the predicted BEV (lanes with score > 0.3, objects with score
->= 0.3; green dots mark where a centerline starts, red dots where it ends).";
+>= 0.3; green dots mark where a centerline starts, red dots where it ends).
+
+--calib FILE gives each image its own camera. FILE is JSON, an object from image name to
+entry, or JSON Lines (.jsonl), one entry per line with its image name in \"image\":
+
+  {\"default\": {\"fx\": 1266.4, \"fy\": 1266.4, \"cx\": 816.3, \"cy\": 491.5,
+               \"width\": 1600, \"height\": 900, \"camera_height\": 1.51},
+   \"frame_0007.jpg\": {\"fx\": 1000, \"fy\": 1000, \"cx\": 640, \"cy\": 360,
+                      \"camera_height\": 1.6, \"left_hand_traffic\": true}}
+
+  {\"image\": \"frame_0007.jpg\", \"fx\": 1000, \"fy\": 1000, \"cx\": 640, \"cy\": 360}
+
+An image is looked up by its file name, then by its stem; \"default\" (optional) serves the
+others, and an image with neither is an error. fx, fy, cx, cy (pixels) are required; width
+and height say at which image size they are given (default: the image's own size; they are
+scaled to the image otherwise); camera_height in metres (default 1.51); left_hand_traffic
+(default: --left-hand-traffic). Unknown fields are errors; errors name the file, the line or
+entry and the field.";
 
 /// nuScenes CAM_FRONT intrinsics (pixels, at 1600 x 900) and camera height (metres).
-const NUSCENES_FRONT: (Pinhole, f64) = (
+pub(crate) const NUSCENES_FRONT: (Pinhole, f64) = (
     Pinhole {
         fx: 1266.417,
         fy: 1266.417,
@@ -71,6 +89,10 @@ pub struct PredictArgs {
     /// cy = 491.507 at 1600 x 900, height 1.51 m), scaled to each image's actual size.
     #[arg(long, value_name = "FX,FY,CX,CY[,H]", value_parser = parse_camera, conflicts_with = "dataset")]
     pub camera: Option<CameraArg>,
+    /// With --images: a camera per image (intrinsics, size, camera height, traffic side)
+    /// from a JSON or JSON Lines file; the format is below.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["dataset", "camera"])]
+    pub calib: Option<PathBuf>,
     /// With --images: the images are of left-hand traffic (the second query set).
     #[arg(long, conflicts_with = "dataset")]
     pub left_hand_traffic: bool,
@@ -289,13 +311,27 @@ fn image_jobs(a: &PredictArgs) -> Result<Vec<Job>> {
         }
     }
     let height = a.camera.map_or(NUSCENES_FRONT.1, |c| c.height);
+    if let Some(path) = &a.calib {
+        let calib = Calib::read(path)?;
+        return files
+            .into_iter()
+            .map(|path| {
+                let e = calib.lookup(&path)?;
+                Ok(Job {
+                    token: token_of(&path),
+                    camera: Some(e.camera),
+                    height: e.camera_height,
+                    ground: Ground::level(e.camera_height),
+                    left_hand_traffic: e.left_hand_traffic.unwrap_or(a.left_hand_traffic),
+                    path,
+                })
+            })
+            .collect();
+    }
     Ok(files
         .into_iter()
         .map(|path| Job {
-            token: path
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default(),
+            token: token_of(&path),
             path,
             camera: None,
             height,
@@ -320,11 +356,217 @@ fn image_jobs(a: &PredictArgs) -> Result<Vec<Job>> {
         .collect())
 }
 
+/// The scene token of an image file: its stem.
+fn token_of(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// One camera of a `--calib` file.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct CalibEntry {
+    /// The intrinsics; `width` / `height` 0 when not given (the image's own size).
+    camera: Pinhole,
+    /// Metres above the ground.
+    camera_height: f64,
+    /// `None`: `--left-hand-traffic` decides.
+    left_hand_traffic: Option<bool>,
+}
+
+/// A `--calib` file: cameras by image name, and an optional default.
+#[derive(Debug)]
+struct Calib {
+    path: PathBuf,
+    entries: std::collections::HashMap<String, CalibEntry>,
+    default: Option<CalibEntry>,
+}
+
+/// The key of the default entry of a `--calib` file.
+const CALIB_DEFAULT: &str = "default";
+
+impl Calib {
+    /// Reads a `--calib` file: JSON Lines when it ends in `.jsonl`, else one JSON object.
+    fn read(path: &Path) -> Result<Calib> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read the calibration file", path.display()))?;
+        let jsonl = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("jsonl"));
+        let mut calib = Calib {
+            path: path.to_path_buf(),
+            entries: std::collections::HashMap::new(),
+            default: None,
+        };
+        let p = path.display();
+        if jsonl {
+            for (i, line) in text.lines().enumerate() {
+                if line.trim().is_empty() {
+                    continue;
+                }
+                let at = format!("{p} line {}", i + 1);
+                let v: serde_json::Value = serde_json::from_str(line)
+                    .with_context(|| format!("{at}: not a JSON object"))?;
+                let serde_json::Value::Object(mut obj) = v else {
+                    bail!("{at}: expected a JSON object with \"image\" and the camera fields");
+                };
+                let name = match obj.remove("image") {
+                    Some(serde_json::Value::String(s)) if !s.is_empty() => s,
+                    Some(other) => {
+                        bail!("{at}: field \"image\": expected an image file name, found {other}")
+                    }
+                    None => bail!(
+                        "{at}: field \"image\" is missing (the image file name, or \"default\")"
+                    ),
+                };
+                let entry = parse_calib_entry(&obj, &at)?;
+                calib.insert(name, entry, &at)?;
+            }
+        } else {
+            let v: serde_json::Value =
+                serde_json::from_str(&text).with_context(|| format!("{p}: not valid JSON"))?;
+            let serde_json::Value::Object(obj) = v else {
+                bail!("{p}: expected a JSON object from image names to cameras (or a .jsonl file)");
+            };
+            for (name, entry) in &obj {
+                let at = format!("{p} entry {name:?}");
+                let serde_json::Value::Object(fields) = entry else {
+                    bail!("{at}: expected an object with fx, fy, cx, cy, ..., found {entry}");
+                };
+                let entry = parse_calib_entry(fields, &at)?;
+                calib.insert(name.clone(), entry, &at)?;
+            }
+        }
+        if calib.entries.is_empty() && calib.default.is_none() {
+            bail!("{p}: no cameras in the calibration file");
+        }
+        Ok(calib)
+    }
+
+    fn insert(&mut self, name: String, entry: CalibEntry, at: &str) -> Result<()> {
+        if name == CALIB_DEFAULT {
+            if self.default.replace(entry).is_some() {
+                bail!("{at}: a second \"default\" entry");
+            }
+        } else if self.entries.insert(name.clone(), entry).is_some() {
+            bail!("{at}: a second entry for the image {name:?}");
+        }
+        Ok(())
+    }
+
+    /// The camera of `image`: by file name, by stem, or the default.
+    fn lookup(&self, image: &Path) -> Result<CalibEntry> {
+        let name = image.file_name().map(|n| n.to_string_lossy().into_owned());
+        let stem = image.file_stem().map(|n| n.to_string_lossy().into_owned());
+        [name, stem]
+            .iter()
+            .flatten()
+            .find_map(|k| self.entries.get(k))
+            .or(self.default.as_ref())
+            .copied()
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{}: no camera for the image {} (no entry for its file name or stem, and no \"default\" entry)",
+                    self.path.display(),
+                    image.display()
+                )
+            })
+    }
+}
+
+/// The camera of one `--calib` entry; `at` names the file and the line or entry.
+fn parse_calib_entry(
+    obj: &serde_json::Map<String, serde_json::Value>,
+    at: &str,
+) -> Result<CalibEntry> {
+    const FIELDS: [&str; 8] = [
+        "fx",
+        "fy",
+        "cx",
+        "cy",
+        "width",
+        "height",
+        "camera_height",
+        "left_hand_traffic",
+    ];
+    if let Some(k) = obj.keys().find(|k| !FIELDS.contains(&k.as_str())) {
+        bail!("{at}: unknown field {k:?} (expected {})", FIELDS.join(", "));
+    }
+    let number = |k: &str, required: bool| -> Result<Option<f64>> {
+        match obj.get(k) {
+            None if required => bail!("{at}: field {k:?} is missing (a number)"),
+            None => Ok(None),
+            Some(v) => match v.as_f64() {
+                Some(x) if x.is_finite() => Ok(Some(x)),
+                _ => bail!("{at}: field {k:?}: expected a finite number, found {v}"),
+            },
+        }
+    };
+    let positive = |k: &str, required: bool| -> Result<Option<f64>> {
+        match number(k, required)? {
+            Some(x) if x <= 0.0 => {
+                bail!("{at}: field {k:?}: expected a positive number, found {x}")
+            }
+            other => Ok(other),
+        }
+    };
+    let size = |k: &str| -> Result<u32> {
+        match obj.get(k) {
+            None => Ok(0),
+            Some(v) => v
+                .as_u64()
+                .filter(|&n| n > 0)
+                .and_then(|n| u32::try_from(n).ok())
+                .ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "{at}: field {k:?}: expected a positive whole number of pixels, found {v}"
+                    )
+                }),
+        }
+    };
+    let (width, height) = (size("width")?, size("height")?);
+    if (width == 0) != (height == 0) {
+        bail!(
+            "{at}: fields \"width\" and \"height\" go together (the size the intrinsics are given at)"
+        );
+    }
+    let left_hand_traffic = match obj.get("left_hand_traffic") {
+        None => None,
+        Some(serde_json::Value::Bool(b)) => Some(*b),
+        Some(v) => bail!("{at}: field \"left_hand_traffic\": expected true or false, found {v}"),
+    };
+    let req = |v: Option<f64>| v.unwrap_or_else(|| unreachable!("required fields are present"));
+    Ok(CalibEntry {
+        camera: Pinhole {
+            fx: req(positive("fx", true)?),
+            fy: req(positive("fy", true)?),
+            cx: req(number("cx", true)?),
+            cy: req(number("cy", true)?),
+            width,
+            height,
+        },
+        camera_height: positive("camera_height", false)?.unwrap_or(NUSCENES_FRONT.1),
+        left_hand_traffic,
+    })
+}
+
 /// The camera of `job` for an image of `w x h` pixels: the dataset's as is; `--camera`'s
 /// intrinsics at that size; or nuScenes CAM_FRONT scaled to it.
 fn camera_for(job: &Job, w: u32, h: u32) -> Pinhole {
     match job.camera {
-        Some(c) if c.width != 0 && c.height != 0 => c,
+        Some(c) if c.width != 0 && c.height != 0 => {
+            if (c.width, c.height) == (w, h) {
+                c
+            } else {
+                let mut s = c.scaled(
+                    f64::from(w) / f64::from(c.width),
+                    f64::from(h) / f64::from(c.height),
+                );
+                s.width = w;
+                s.height = h;
+                s
+            }
+        }
         Some(c) => Pinhole {
             width: w,
             height: h,
@@ -442,6 +684,135 @@ mod tests {
         ] {
             assert!(parse_camera(bad).is_err(), "{bad:?}");
         }
+    }
+
+    fn calib_file(name: &str, text: &str) -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).expect("write");
+        (dir, path)
+    }
+
+    #[test]
+    fn calib_json_and_jsonl() {
+        let (_d, json) = calib_file(
+            "calib.json",
+            r#"{"default": {"fx": 1000, "fy": 1001, "cx": 400, "cy": 225, "width": 800, "height": 450},
+                "b.jpg": {"fx": 500, "fy": 500, "cx": 200, "cy": 100, "camera_height": 2.0,
+                          "left_hand_traffic": true},
+                "c": {"fx": 10, "fy": 10, "cx": 5, "cy": 5}}"#,
+        );
+        let c = Calib::read(&json).expect("reads");
+        let a = c.lookup(Path::new("x/a.jpg")).expect("default");
+        assert_eq!(
+            (a.camera.fx, a.camera.width, a.camera_height),
+            (1000.0, 800, 1.51)
+        );
+        assert_eq!(a.left_hand_traffic, None);
+        let b = c.lookup(Path::new("x/b.jpg")).expect("by file name");
+        assert_eq!(
+            (b.camera.fx, b.camera.width, b.camera_height),
+            (500.0, 0, 2.0)
+        );
+        assert_eq!(b.left_hand_traffic, Some(true));
+        assert_eq!(
+            c.lookup(Path::new("c.png")).expect("by stem").camera.fx,
+            10.0
+        );
+
+        let (_d, jsonl) = calib_file(
+            "calib.jsonl",
+            "{\"image\": \"a.png\", \"fx\": 7, \"fy\": 8, \"cx\": 1, \"cy\": 2}\n\n",
+        );
+        let c = Calib::read(&jsonl).expect("reads");
+        assert_eq!(c.lookup(Path::new("a.png")).expect("found").camera.fy, 8.0);
+        let err = c
+            .lookup(Path::new("z.png"))
+            .expect_err("no default")
+            .to_string();
+        assert!(
+            err.contains("calib.jsonl") && err.contains("z.png"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn calib_errors_name_file_line_and_field() {
+        for (name, text, expected) in [
+            (
+                "c.jsonl",
+                "{\"image\": \"a.png\", \"fx\": 7, \"fy\": 8, \"cx\": 1, \"cy\": 2}\n{\"image\": \"b.png\", \"fx\": -1, \"fy\": 8, \"cx\": 1, \"cy\": 2}",
+                "c.jsonl line 2: field \"fx\": expected a positive number",
+            ),
+            (
+                "c.jsonl",
+                "{\"fx\": 7}",
+                "c.jsonl line 1: field \"image\" is missing",
+            ),
+            (
+                "c.jsonl",
+                "{\"image\": \"a\", \"fx\": 7",
+                "c.jsonl line 1: not a JSON object",
+            ),
+            (
+                "c.json",
+                r#"{"a.png": {"fx": 1, "fy": 1, "cx": 0}}"#,
+                "c.json entry \"a.png\": field \"cy\" is missing",
+            ),
+            (
+                "c.json",
+                r#"{"a.png": {"fx": 1, "fy": 1, "cx": 0, "cy": 0, "focal": 3}}"#,
+                "c.json entry \"a.png\": unknown field \"focal\"",
+            ),
+            (
+                "c.json",
+                r#"{"a.png": {"fx": 1, "fy": 1, "cx": 0, "cy": 0, "width": 100}}"#,
+                "go together",
+            ),
+            (
+                "c.json",
+                r#"{"a.png": {"fx": 1, "fy": 1, "cx": 0, "cy": 0, "width": 1.5, "height": 2}}"#,
+                "field \"width\": expected a positive whole number",
+            ),
+            (
+                "c.json",
+                r#"{"a.png": {"fx": 1, "fy": 1, "cx": 0, "cy": 0, "left_hand_traffic": 1}}"#,
+                "field \"left_hand_traffic\": expected true or false",
+            ),
+            (
+                "c.json",
+                r#"{"a.png": {"fx": "1", "fy": 1, "cx": 0, "cy": 0}}"#,
+                "field \"fx\": expected a finite number, found \"1\"",
+            ),
+            ("c.json", "[]", "c.json: expected a JSON object"),
+            ("c.json", "{}", "c.json: no cameras"),
+        ] {
+            let (_d, path) = calib_file(name, text);
+            let err = format!("{:#}", Calib::read(&path).expect_err(expected));
+            assert!(err.contains(expected), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_sized_camera_is_scaled_to_the_image() {
+        let job = Job {
+            token: "t".into(),
+            path: PathBuf::new(),
+            camera: Some(Pinhole {
+                fx: 1000.0,
+                fy: 1000.0,
+                cx: 800.0,
+                cy: 450.0,
+                width: 1600,
+                height: 900,
+            }),
+            height: 1.51,
+            ground: Ground::level(1.51),
+            left_hand_traffic: false,
+        };
+        let c = camera_for(&job, 800, 450);
+        assert_eq!((c.fx, c.cx, c.width, c.height), (500.0, 400.0, 800, 450));
+        assert_eq!(camera_for(&job, 1600, 900).fx, 1000.0);
     }
 
     #[test]

@@ -185,3 +185,175 @@ fn image_files_with_a_camera_and_errors() {
     assert_eq!(run.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&run.stderr).contains("fx,fy,cx,cy"));
 }
+
+#[test]
+fn calib_file_gives_each_image_its_camera() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (ck, ds) = (tmp.path().join("ck"), tmp.path().join("ds"));
+    tiny_checkpoint(&ck);
+    synth(&ds);
+    let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
+    let images: Vec<_> = dataset
+        .samples
+        .iter()
+        .map(|r| dataset.image_path(r))
+        .collect();
+    let name = |i: usize| {
+        images[i]
+            .file_name()
+            .expect("file name")
+            .to_string_lossy()
+            .into_owned()
+    };
+    let k = dataset.samples[0].camera;
+    // The first image by file name, at half its resolution (scaled back up); the second
+    // from the default entry, left-hand traffic.
+    let calib = tmp.path().join("calib.json");
+    std::fs::write(
+        &calib,
+        format!(
+            r#"{{"{}": {{"fx": {}, "fy": {}, "cx": {}, "cy": {}, "width": {}, "height": {},
+                        "camera_height": 1.6}},
+                "default": {{"fx": {}, "fy": {}, "cx": {}, "cy": {}, "left_hand_traffic": true}}}}"#,
+            name(0),
+            k.fx / 2.0,
+            k.fy / 2.0,
+            k.cx / 2.0,
+            k.cy / 2.0,
+            k.width / 2,
+            k.height / 2,
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy
+        ),
+    )
+    .expect("write");
+    let pred = tmp.path().join("pred.jsonl");
+    let mut args = vec!["predict", "--checkpoint", s(&ck), "--calib", s(&calib)];
+    args.push("--images");
+    args.extend(images.iter().map(|p| s(p)));
+    args.extend(["--out", s(&pred)]);
+    ok(bevgraph(&args));
+    let read = scene::read_scenes(&pred, &ReadOptions::prediction(&ClassList::paper()))
+        .expect("valid prediction scenes");
+    assert_eq!(read.scenes.len(), 2);
+
+    // The first image's camera, given at half size with its size, is the full-size camera:
+    // the same scene as with --camera at full size.
+    let same = tmp.path().join("same.jsonl");
+    let camera = format!("{},{},{},{},1.6", k.fx, k.fy, k.cx, k.cy);
+    ok(bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--images",
+        s(&images[0]),
+        "--camera",
+        &camera,
+        "--out",
+        s(&same),
+    ]));
+    let first_line = |p: &Path| {
+        std::fs::read_to_string(p)
+            .expect("read")
+            .lines()
+            .next()
+            .expect("a scene")
+            .to_owned()
+    };
+    assert_eq!(first_line(&pred), first_line(&same));
+    // ... and with another camera height the scene changes (the BEV encoding sees it).
+    let camera = format!("{},{},{},{},1.2", k.fx, k.fy, k.cx, k.cy);
+    ok(bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--images",
+        s(&images[0]),
+        "--camera",
+        &camera,
+        "--out",
+        s(&same),
+    ]));
+    assert_ne!(first_line(&pred), first_line(&same));
+
+    // A bad entry names the file, the line and the field; nothing is written.
+    let jsonl = tmp.path().join("calib.jsonl");
+    std::fs::write(
+        &jsonl,
+        format!(
+            "{{\"image\": \"{}\", \"fx\": {}, \"fy\": {}, \"cx\": {}, \"cy\": {}, \"camera_height\": 1.6}}\n\
+             {{\"image\": \"{}\", \"fx\": -1, \"fy\": 1, \"cx\": 0, \"cy\": 0}}\n",
+            name(0),
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy,
+            name(1)
+        ),
+    )
+    .expect("write");
+    let other = tmp.path().join("other.jsonl");
+    let run = bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--images",
+        s(&images[0]),
+        "--calib",
+        s(&jsonl),
+        "--out",
+        s(&other),
+    ]);
+    assert_eq!(run.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("calib.jsonl line 2: field \"fx\": expected a positive number"),
+        "{stderr}"
+    );
+    assert!(!other.exists());
+
+    // An image the file does not cover.
+    std::fs::write(
+        &jsonl,
+        format!(
+            "{{\"image\": \"{}\", \"fx\": 1, \"fy\": 1, \"cx\": 0, \"cy\": 0}}\n",
+            name(0)
+        ),
+    )
+    .expect("write");
+    let run = bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--images",
+        s(&images[1]),
+        "--calib",
+        s(&jsonl),
+        "--out",
+        s(&other),
+    ]);
+    assert_eq!(run.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("no camera for the image") && stderr.contains(&name(1)),
+        "{stderr}"
+    );
+
+    // --calib and --camera exclude each other.
+    let run = bevgraph(&[
+        "predict",
+        "--checkpoint",
+        s(&ck),
+        "--images",
+        s(&images[0]),
+        "--calib",
+        s(&calib),
+        "--camera",
+        "1,1,0,0",
+        "--out",
+        s(&other),
+    ]);
+    assert_eq!(run.status.code(), Some(2));
+}

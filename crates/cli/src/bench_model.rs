@@ -1,0 +1,253 @@
+//! `bevgraph bench model`: forward latency of the network on the CPU, per stage, and side
+//! by side with the PyTorch reference (`bench/stsu_torch.py`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use burn::prelude::*;
+use burn::tensor::Distribution;
+use model::{SampleCamera, Stage, StsuConfig, StsuInput};
+use serde_json::{Value, json};
+
+use crate::bench::BenchModelArgs;
+
+/// burn's thread pool size comes from this variable, read once per process.
+const RAYON_THREADS: &str = "RAYON_NUM_THREADS";
+
+/// Runs the benchmark.
+pub fn run(a: &BenchModelArgs) -> Result<()> {
+    if a.threads > 0 && rayon_threads() != Some(a.threads) {
+        return rerun_with_threads(a.threads);
+    }
+    let threads = rayon_threads().unwrap_or_else(|| crate::resolve_threads(0));
+    let device = Device::flex();
+    device.seed(a.seed);
+    let (net, mut cfg, name) = match &a.checkpoint {
+        Some(dir) => {
+            let (net, cfg) = model::checkpoint::load(dir, &device)
+                .with_context(|| format!("loading the checkpoint {}", dir.display()))?;
+            (net, cfg, dir.display().to_string())
+        }
+        None => {
+            let cfg = StsuConfig::preset(&a.preset)?;
+            (cfg.init(&device), cfg, a.preset.clone())
+        }
+    };
+    if let Some((w, h)) = a.size {
+        cfg = cfg.with_input_size([h as usize, w as usize]);
+    }
+    let net = net.valid();
+    let [h, w] = cfg.input_size;
+    let batch = usize::try_from(a.batch).context("--batch")?;
+    let input = bench_input(&cfg, batch, &device);
+
+    let export_dir = a.export.clone().or_else(|| {
+        a.torch_python
+            .as_ref()
+            .map(|_| PathBuf::from(format!("bench-out/model/{}-{w}x{h}", file_name(&name))))
+    });
+    if let Some(dir) = &export_dir {
+        model::export::write_reference_dir(dir, &net, &cfg, &input).with_context(|| {
+            format!("exporting for the PyTorch reference into {}", dir.display())
+        })?;
+        crate::outln!(
+            "wrote the reference's config, weights and input/outputs to {}",
+            dir.display()
+        );
+    }
+    let mut net = if a.fold_bn {
+        net.fold_batch_norm()
+    } else {
+        net
+    };
+    if a.unfused_attention {
+        net.transformer = net.transformer.with_fused_attention(false);
+    }
+
+    crate::outln!(
+        "model {name}: {} trainable parameters, input {batch} x 3 x {h} x {w}, burn flex, {threads} thread{}{}{}",
+        model::num_trainable_params(&net),
+        if threads == 1 { "" } else { "s" },
+        if a.fold_bn {
+            ", batch norms folded"
+        } else {
+            ""
+        },
+        if a.unfused_attention {
+            ", unfused attention"
+        } else {
+            ""
+        }
+    );
+    let mut times = Vec::new();
+    let mut stages: Vec<Vec<f64>> = vec![Vec::new(); Stage::ALL.len()];
+    for i in 0..a.warmup + a.runs {
+        let t = Instant::now();
+        let out = if a.profile {
+            let (out, st) = net.forward_profiled(input.clone());
+            if i >= a.warmup {
+                for (k, (_, d)) in st.iter().enumerate() {
+                    stages[k].push(d.as_secs_f64() * 1e3);
+                }
+            }
+            out
+        } else {
+            net.forward(input.clone())
+        };
+        // Reading the outputs back makes sure the work is done.
+        let _ = out.lanes.assoc_logits.into_data();
+        let _ = out.objects.boxes.into_data();
+        if i >= a.warmup {
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let (median, min) = (median_of(&times), min(&times));
+    crate::outln!(
+        "ours:    median {median:.1} ms over {} runs (min {min:.1} ms, {} warm-up)",
+        a.runs,
+        a.warmup
+    );
+    let mut stage_json = serde_json::Map::new();
+    if a.profile {
+        let total: f64 = stages.iter().map(|s| median_of(s)).sum();
+        for (stage, t) in Stage::ALL.iter().zip(&stages) {
+            let m = median_of(t);
+            crate::outln!(
+                "  {:<10} {m:8.1} ms  {:5.1}%",
+                stage.name(),
+                100.0 * m / total.max(1e-9)
+            );
+            stage_json.insert(stage.name().to_owned(), json!(m));
+        }
+    }
+    let mut report = json!({
+        "model": name,
+        "input": [batch, 3, h, w],
+        "threads": threads,
+        "fold_bn": a.fold_bn,
+        "fused_attention": !a.unfused_attention,
+        "ours": {"engine": "burn-flex", "median_ms": median, "min_ms": min, "times_ms": times,
+                 "stages_median_ms": stage_json},
+    });
+    if let Some(py) = &a.torch_python {
+        let dir = export_dir.as_deref().unwrap_or(Path::new("."));
+        let torch = run_torch(a, py, dir, threads)?;
+        let t_med = torch["median_ms"].as_f64().unwrap_or(f64::NAN);
+        crate::outln!(
+            "pytorch: median {t_med:.1} ms over {} runs (min {:.1} ms; torch {}, {} threads)",
+            a.runs,
+            torch["min_ms"].as_f64().unwrap_or(f64::NAN),
+            torch["torch"].as_str().unwrap_or("?"),
+            torch["threads"]
+        );
+        crate::outln!("ratio ours / pytorch: {:.2}", median / t_med);
+        report["pytorch"] = torch;
+        report["ratio"] = json!(median / t_med);
+    }
+    if let Some(out) = &a.json {
+        if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("{}: cannot create", parent.display()))?;
+        }
+        let text = serde_json::to_string_pretty(&report)?;
+        scene::write_bytes_atomic(out, text.as_bytes())
+            .with_context(|| format!("writing {}", out.display()))?;
+    }
+    Ok(())
+}
+
+/// `RAYON_NUM_THREADS` when it is a positive number.
+fn rayon_threads() -> Option<usize> {
+    std::env::var(RAYON_THREADS)
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+        .filter(|&n| n > 0)
+}
+
+/// Runs this same command again with `RAYON_NUM_THREADS=threads` (burn's pool reads it
+/// once, at its first use).
+fn rerun_with_threads(threads: usize) -> Result<()> {
+    let exe = std::env::current_exe().context("locating the bevgraph binary")?;
+    let status = Command::new(&exe)
+        .args(std::env::args_os().skip(1))
+        .env(RAYON_THREADS, threads.to_string())
+        .status()
+        .with_context(|| format!("running {}", exe.display()))?;
+    if !status.success() {
+        bail!("the benchmark with {RAYON_THREADS}={threads} failed ({status})");
+    }
+    Ok(())
+}
+
+/// A seeded random batch at the config's input size, nuScenes CAM_FRONT cameras,
+/// right-hand traffic.
+fn bench_input(cfg: &StsuConfig, batch: usize, device: &Device) -> StsuInput {
+    let [h, w] = cfg.input_size;
+    let images = Tensor::<4>::random([batch, 3, h, w], Distribution::Uniform(0.0, 1.0), device);
+    let (camera, height) = crate::predict_cmd::NUSCENES_FRONT;
+    let cams = vec![
+        SampleCamera {
+            camera,
+            height,
+            left_hand_traffic: false,
+        };
+        batch
+    ];
+    StsuInput::new(images, &cams)
+}
+
+/// Times the reference on the exported directory; returns its JSON report.
+fn run_torch(a: &BenchModelArgs, python: &Path, dir: &Path, threads: usize) -> Result<Value> {
+    if !a.torch_script.is_file() {
+        bail!(
+            "{}: the PyTorch reference script is missing (run from the repository root, or give --torch-script)",
+            a.torch_script.display()
+        );
+    }
+    let json_path = dir.join("pytorch.json");
+    let out = Command::new(python)
+        .arg(&a.torch_script)
+        .arg("bench")
+        .arg(dir)
+        .args(["--threads", &threads.to_string()])
+        .args(["--runs", &a.runs.to_string()])
+        .args(["--warmup", &a.warmup.to_string()])
+        .arg("--json")
+        .arg(&json_path)
+        .env("OMP_NUM_THREADS", threads.to_string())
+        .output()
+        .with_context(|| format!("running {}", python.display()))?;
+    if !out.status.success() {
+        bail!(
+            "the PyTorch reference failed ({}):\n{}{}",
+            out.status,
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let text = std::fs::read_to_string(&json_path)
+        .with_context(|| format!("{}: the reference wrote no report", json_path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", json_path.display()))
+}
+
+fn file_name(s: &str) -> String {
+    Path::new(s)
+        .file_name()
+        .map_or_else(|| s.to_owned(), |n| n.to_string_lossy().into_owned())
+}
+
+fn median_of(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => (s[n / 2 - 1] + s[n / 2]) / 2.0,
+    }
+}
+
+fn min(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::INFINITY, f64::min)
+}
