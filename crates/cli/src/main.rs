@@ -8,6 +8,7 @@ mod bench;
 mod bench_model;
 mod eval_cmd;
 mod predict_cmd;
+mod prepare_cmd;
 mod synth_cmd;
 mod viz_cmd;
 
@@ -35,6 +36,14 @@ enum Command {
     /// Predict scenes from camera images (files or a dataset's samples) with a checkpoint.
     #[command(after_help = predict_cmd::EXAMPLES)]
     Predict(predict_cmd::PredictArgs),
+    /// Prepare a real dataset (nuScenes, Argoverse 2) in the one dataset format: ground
+    /// truth by the paper's protocol, parallel and resumable.
+    #[command(subcommand, after_help = prepare_cmd::EXAMPLES)]
+    Prepare(prepare_cmd::PrepareCommand),
+    /// Write synthetic worlds in the nuScenes format (tables, CAM_FRONT images, map
+    /// expansion with arcline lanes), e.g. to try `prepare nuscenes` or nuscenes-devkit.
+    #[command(after_help = prepare_cmd::EXPORT_EXAMPLES)]
+    ExportNuscenes(prepare_cmd::ExportNuscenesArgs),
     /// Generate a synthetic dataset: road worlds rendered from a front camera, with exact
     /// ground truth.
     #[command(after_help = synth_cmd::EXAMPLES)]
@@ -54,6 +63,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Predict(args) => predict_cmd::run(&args),
+        Command::Prepare(cmd) => prepare_cmd::run(&cmd),
+        Command::ExportNuscenes(args) => prepare_cmd::run_export(&args),
         Command::Synth(args) => synth_cmd::run(&args),
         Command::Viz(args) => viz_cmd::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
