@@ -66,9 +66,13 @@ for t in $THREADS; do
         "$BIN" bench model --preset "$p" --size "$SIZE" --threads "$t" --runs "$RUNS" \
             --warmup "$WARMUP" "${FOLD[@]}" --torch-python "$PY" \
             --export "$OUT/$p-$SIZE" --json "$json" | sed 's/^/  /'
-        ROWS+=("$("$PY" -c 'import json, sys
+        ROWS+=("$("$PY" - "$json" "$p" <<'PYEOF'
+import json, sys
 r = json.load(open(sys.argv[1]))
-print(f"{sys.argv[2]:<8}{r[\"threads\"]:>8}{r[\"ours\"][\"median_ms\"]:>12.1f}{r[\"pytorch\"][\"median_ms\"]:>12.1f}{r[\"ratio\"]:>10.2f}")' "$json" "$p")")
+print("%-8s%8d%12.1f%12.1f%10.2f" % (sys.argv[2], r["threads"], r["ours"]["median_ms"],
+                                      r["pytorch"]["median_ms"], r["ratio"]))
+PYEOF
+)")
     done
 done
 
