@@ -139,7 +139,7 @@ pub fn epoch_order(n: usize, seed: u64, epoch: u64) -> Vec<usize> {
     let mut rng = Rng::new(mix(seed, epoch ^ 0xE90C_0000_0000_0000));
     let mut order: Vec<usize> = (0..n).collect();
     for i in (1..n).rev() {
-        let j = rng.int(0, i + 1);
+        let j = rng.int(0, i);
         order.swap(i, j);
     }
     order

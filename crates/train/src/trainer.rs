@@ -91,6 +91,9 @@ pub struct TrainOptions {
     pub run_dir: PathBuf,
     /// Continue from `RUN/last`.
     pub resume: bool,
+    /// Stop once this many steps are done (saving `last` first), as an interruption
+    /// would; the schedule still spans the whole run. `None`: train to the end.
+    pub stop_at: Option<u64>,
 }
 
 /// One step's log line.
@@ -363,11 +366,9 @@ pub fn train(
         cfg.loss.clone(),
         cfg.model.aux_loss,
     );
-    let val = if cfg.eval_every > 0 || total > state.step {
-        Some(ValSet::load(&ds, cfg.eval_limit, cfg.model.input_size)?)
-    } else {
-        None
-    };
+    // Validation runs every `eval_every` steps and at the end, when there is a val split.
+    let val =
+        Some(ValSet::load(&ds, cfg.eval_limit, cfg.model.input_size)?).filter(|v| !v.gt.is_empty());
     let settings = LoaderSettings {
         input_size: cfg.model.input_size,
         batch_size: cfg.batch_size,
@@ -443,7 +444,8 @@ pub fn train(
             }
             observer.eval(&rec);
         }
-        if done || (cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0) {
+        let stop = opts.stop_at.is_some_and(|s| state.step >= s);
+        if done || stop || (cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0) {
             // The log first: it never runs ahead of a checkpoint that a resume would redo.
             run.flush_log()?;
             run.save_checkpoint(LAST, &model, &cfg.model, Some(&optim), &state)?;
@@ -452,6 +454,9 @@ pub fn train(
         } else if last_flush.elapsed().as_secs_f64() > 5.0 {
             run.flush_log()?;
             last_flush = Instant::now();
+        }
+        if stop {
+            break;
         }
     }
     run.flush_log()?;
