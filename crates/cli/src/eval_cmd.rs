@@ -15,7 +15,13 @@ Examples:
   bevgraph eval --gt gt.jsonl --pred pred.jsonl --json metrics.json
   bevgraph eval --gt data/synth --split val --pred pred.jsonl
   bevgraph eval --gt gt.jsonl --pred pred.jsonl --protocol openlane-v2
-  bevgraph eval --gt gt.jsonl --pred pred.jsonl --match l1 --empty-gt count";
+  bevgraph eval --gt gt.jsonl --pred pred.jsonl --match l1 --empty-gt count
+  bevgraph eval --gt data/synth-val --pred pred.jsonl --report report/
+
+--report DIR writes DIR/index.html (open it in a browser; no network needed) and its
+pictures in DIR/img/: the tables beside the paper's published numbers, the precision /
+recall curves, and the best and worst samples by their own M-F (--report-samples) with
+the camera image (from a dataset --gt) and the GT and predicted BEV side by side.";
 
 /// Arguments of `bevgraph eval`.
 #[derive(Debug, Args)]
@@ -53,6 +59,12 @@ pub struct EvalArgs {
     /// Print nothing but errors (with --json).
     #[arg(long, short)]
     pub quiet: bool,
+    /// Also write an HTML report into DIR (DIR/index.html and DIR/img/).
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+    /// With --report: how many samples to draw (the best half and the worst half by M-F).
+    #[arg(long, value_name = "N", default_value_t = crate::report::DEFAULT_REPORT_SAMPLES, requires = "report")]
+    pub report_samples: usize,
 }
 
 /// `--match`.
@@ -88,12 +100,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             EmptyGtArg::Count => EmptyGt::Count,
         };
     }
-    let known = protocol.known_classes();
-    let classes = if known.is_empty() {
-        ClassList::nuscenes_reference()
-    } else {
-        ClassList::new(known)?
-    };
+    let classes = classes_of(&protocol)?;
     let (gt, visibility) = if args.gt.is_dir() {
         read_dataset(&args.gt, &args.split)?
     } else {
@@ -139,10 +146,54 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             crate::outln!("\nmetrics written to {}", out.display());
         }
     }
+    if let Some(dir) = &args.report {
+        let dataset = if args.gt.is_dir() {
+            Some(data::dataset::Dataset::open(&args.gt)?)
+        } else {
+            None
+        };
+        let (stsu, openlane) = match protocol.family {
+            eval::Family::Stsu => (Some((&protocol, &report)), None),
+            eval::Family::Openlane => (None, Some(&report)),
+        };
+        let inputs = crate::report::ReportInputs {
+            title: format!("bevgraph eval: {}", args.pred.display()),
+            about: vec![
+                ("ground truth".into(), args.gt.display().to_string()),
+                ("predictions".into(), args.pred.display().to_string()),
+                ("protocol".into(), protocol.name.clone()),
+            ],
+            notes: Vec::new(),
+            our_dataset: format!("{} ({} samples)", args.gt.display(), gt.len()),
+            gt: &gt,
+            visibility: &visibility,
+            pred: &pred,
+            dataset: dataset.as_ref(),
+            stsu,
+            openlane,
+            opts: &opts,
+            cap: args.report_samples,
+        };
+        let files = crate::report::write(dir, &inputs)?;
+        if !args.quiet {
+            crate::outln!("report written to {}", files.index.display());
+        }
+    }
     Ok(())
 }
 
-fn read(path: &Path, kind: SceneKind, classes: &ClassList) -> Result<scene::ReadOutcome> {
+/// The class list scene files are read with under `protocol`: its scored and ignored
+/// classes, or the reference code's eight when it names none.
+pub(crate) fn classes_of(protocol: &Protocol) -> Result<ClassList> {
+    let known = protocol.known_classes();
+    Ok(if known.is_empty() {
+        ClassList::nuscenes_reference()
+    } else {
+        ClassList::new(known)?
+    })
+}
+
+pub(crate) fn read(path: &Path, kind: SceneKind, classes: &ClassList) -> Result<scene::ReadOutcome> {
     let outcome = scene::read_scenes(path, &ReadOptions { kind, classes })?;
     for w in &outcome.warnings {
         eprintln!("warning: {w}");
@@ -151,7 +202,7 @@ fn read(path: &Path, kind: SceneKind, classes: &ClassList) -> Result<scene::Read
 }
 
 /// The GT scenes of a dataset directory in one split (or all), with their visibility masks.
-fn read_dataset(dir: &Path, split: &str) -> Result<(Vec<Scene>, Vec<Option<Mask>>)> {
+pub(crate) fn read_dataset(dir: &Path, split: &str) -> Result<(Vec<Scene>, Vec<Option<Mask>>)> {
     let ds = data::dataset::Dataset::open(dir)?;
     let counts = &ds.meta.counts;
     let records: Vec<_> = ds

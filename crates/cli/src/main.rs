@@ -30,6 +30,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the whole system on the embedded default: synthesise a fresh validation set,
+    /// predict with the demo model, evaluate (stsu-v1, openlane-v2), write the HTML report.
+    #[command(after_help = demo_cmd::EXAMPLES)]
+    Demo(demo_cmd::DemoArgs),
     /// Evaluate predicted scenes against ground truth (protocol stsu-v1 or openlane-v2).
     #[command(after_help = eval_cmd::EXAMPLES)]
     Eval(eval_cmd::EvalArgs),
@@ -61,6 +65,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging(cli.verbose);
     let result = match cli.command {
+        Command::Demo(args) => demo_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Predict(args) => predict_cmd::run(&args),
         Command::Prepare(cmd) => prepare_cmd::run(&cmd),

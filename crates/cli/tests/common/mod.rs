@@ -29,3 +29,31 @@ pub fn ok(out: Output) -> Output {
 pub fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
+
+/// A tiny-preset checkpoint (random weights, seeded) in `dir`.
+pub fn tiny_checkpoint(dir: &Path) {
+    use burn::prelude::*;
+    let device = Device::flex();
+    device.seed(3);
+    let cfg = model::StsuConfig::tiny();
+    let net = cfg.init(&device);
+    model::checkpoint::save(dir, &net, &cfg).expect("save the checkpoint");
+}
+
+/// `bevgraph demo` on `n` samples with a tiny checkpoint, into `out`; returns its output.
+pub fn tiny_demo(tmp: &Path, out: &Path, n: usize) -> Output {
+    let ck = tmp.join("ck");
+    tiny_checkpoint(&ck);
+    let n = n.to_string();
+    ok(bevgraph(&[
+        "demo",
+        "--out",
+        s(out),
+        "--checkpoint",
+        s(&ck),
+        "--samples",
+        &n,
+        "--threads",
+        "1",
+    ]))
+}

@@ -88,7 +88,7 @@ pub fn headline(stsu: Option<&Report>, openlane: Option<&Report>) -> Vec<Headlin
     if let Some(l) = stsu.and_then(|r| r.lanes.as_ref()) {
         push("M-Pre", l.m_precision, "lane point precision");
         push("M-Rec", l.m_recall, "lane point recall");
-        push("M-F", l.m_f, "their F-score");
+        push("M-F", l.m_f, "F of M-Pre and M-Rec");
         push("Detect", l.detection, "GT lanes matched");
     }
     if let Some(c) = stsu.and_then(|r| r.connectivity.as_ref()) {

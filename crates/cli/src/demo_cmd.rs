@@ -1,0 +1,296 @@
+//! `bevgraph demo`: the whole system on the embedded default — a fresh synthetic validation
+//! set, the demo model's predictions, both evaluation protocols and the HTML report.
+//!
+//! Each step is the command of the same name run as a library function on arguments parsed
+//! by that command's own parser (so its defaults and checks apply), never a second process.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser};
+use eval::{EvalOptions, Protocol};
+use scene::SceneKind;
+
+pub const EXAMPLES: &str = "\
+Examples:
+  bevgraph demo
+  bevgraph demo --out /tmp/demo --samples 20
+  bevgraph demo --checkpoint runs/small/best
+
+Writes into --out: data-seed<S>-n<N>/ (the synthetic validation set; reused when it is
+already there, since the same seed gives the same bytes), pred.jsonl, metrics-stsu-v1.json,
+metrics-openlane-v2.json, and index.html with its pictures in img/ (open it in a browser;
+it needs no network). The samples are synthesised with seed --seed (default 1001, not the
+training data's seed 7), so the model has never seen them.";
+
+/// The demo's data seed: not the training set's (7).
+pub const DEMO_SEED: u64 = 1001;
+
+/// The shipped demo model, relative to the repository root.
+pub const DEMO_MODEL: &str = "models/demo";
+
+/// Arguments of `bevgraph demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Output directory (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "demo")]
+    pub out: PathBuf,
+    /// The model checkpoint (config.json + model.bpk). Default: the shipped demo model,
+    /// models/demo in the repository.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: Option<PathBuf>,
+    /// Validation samples to synthesise and evaluate.
+    #[arg(long, value_name = "N", default_value_t = 40, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub samples: u64,
+    /// Seed of the synthetic validation set (the demo model was trained on seed 7).
+    #[arg(long, default_value_t = DEMO_SEED)]
+    pub seed: u64,
+    /// Samples drawn in the report (the best half and the worst half by M-F).
+    #[arg(long, value_name = "N", default_value_t = crate::report::DEFAULT_REPORT_SAMPLES)]
+    pub report_samples: usize,
+    /// Train the demo model afresh first (`bevgraph train --config
+    /// configs/train/synth-small.toml`) instead of using --checkpoint.
+    #[arg(long, conflicts_with = "checkpoint")]
+    pub train: bool,
+    /// Worker threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// Parses `argv` with the parser of command arguments `T`, as if given on the command line.
+fn parse<T: Args>(name: &str, argv: &[String]) -> Result<T> {
+    #[derive(Parser)]
+    #[command(no_binary_name = true)]
+    struct Wrap<T: Args> {
+        #[command(flatten)]
+        inner: T,
+    }
+    Wrap::<T>::try_parse_from(argv)
+        .map(|w| w.inner)
+        .with_context(|| format!("bevgraph {name} {}", argv.join(" ")))
+}
+
+fn path_arg(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// The shipped demo model: `models/demo` under the working directory, else in the source
+/// tree the binary was built from.
+fn default_checkpoint() -> Option<PathBuf> {
+    let here = PathBuf::from(DEMO_MODEL);
+    let built = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(DEMO_MODEL);
+    [here, built]
+        .into_iter()
+        .find(|p| p.join(model::checkpoint::CONFIG_FILE).is_file())
+}
+
+/// Runs the demo.
+pub fn run(a: &DemoArgs) -> Result<()> {
+    let t_all = Instant::now();
+    if a.train {
+        bail!(
+            "--train: `bevgraph train` with configs/train/synth-small.toml is not wired into the demo yet; train with `bevgraph train` and pass the run's checkpoint as --checkpoint RUN/best"
+        );
+    }
+    let checkpoint = match &a.checkpoint {
+        Some(c) => c.clone(),
+        None => default_checkpoint().with_context(|| {
+            format!(
+                "the demo model ({DEMO_MODEL}/ in the repository: config.json + model.bpk) is not there yet; pass a checkpoint with --checkpoint DIR (e.g. a run of `bevgraph train --config configs/train/synth-small.toml`: RUN/best)"
+            )
+        })?,
+    };
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create the output directory", a.out.display()))?;
+    let threads = a.threads.to_string();
+
+    // 1. The validation set (reused when this seed and size are already there).
+    let t0 = Instant::now();
+    let data = a.out.join(format!("data-seed{}-n{}", a.seed, a.samples));
+    let synth_argv: Vec<String> = vec![
+        "--out".into(),
+        path_arg(&data),
+        "--samples".into(),
+        a.samples.to_string(),
+        "--seed".into(),
+        a.seed.to_string(),
+        "--split".into(),
+        "val=1.0".into(),
+        "--threads".into(),
+        threads.clone(),
+    ];
+    let reused = match data::dataset::Dataset::open(&data) {
+        Ok(ds) if ds.meta.seed == Some(a.seed) && ds.samples.len() as u64 == a.samples => true,
+        Ok(_) => bail!(
+            "{}: holds another dataset than seed {} with {} samples; remove it or choose another --out",
+            data.display(),
+            a.seed,
+            a.samples
+        ),
+        Err(_) if data.exists() => bail!(
+            "{}: exists but is not a complete dataset (an interrupted demo?); remove it and run again",
+            data.display()
+        ),
+        Err(_) => {
+            let args: crate::synth_cmd::SynthArgs = parse("synth", &synth_argv)?;
+            crate::synth_cmd::run(&args)?;
+            false
+        }
+    };
+    if reused {
+        crate::outln!("reusing the validation set {}", data.display());
+    }
+    let t_synth = t0.elapsed().as_secs_f64();
+
+    // 2. Predictions.
+    let t0 = Instant::now();
+    let pred_path = a.out.join("pred.jsonl");
+    let predict_argv: Vec<String> = vec![
+        "--checkpoint".into(),
+        path_arg(&checkpoint),
+        "--dataset".into(),
+        path_arg(&data),
+        "--split".into(),
+        "val".into(),
+        "--out".into(),
+        path_arg(&pred_path),
+    ];
+    let args: crate::predict_cmd::PredictArgs = parse("predict", &predict_argv)?;
+    crate::predict_cmd::run(&args)?;
+    let t_predict = t0.elapsed().as_secs_f64();
+
+    // 3. Both protocols.
+    let t0 = Instant::now();
+    let stsu = Protocol::builtin("stsu-v1")?;
+    let openlane = Protocol::builtin("openlane-v2")?;
+    let (gt, visibility) = crate::eval_cmd::read_dataset(&data, "val")?;
+    let classes = crate::eval_cmd::classes_of(&stsu)?;
+    let pred = crate::eval_cmd::read(&pred_path, SceneKind::Prediction, &classes)?.scenes;
+    let opts = EvalOptions {
+        allow_missing: false,
+        threads: a.threads,
+    };
+    let context = || {
+        format!(
+            "evaluating {} against {}",
+            pred_path.display(),
+            data.display()
+        )
+    };
+    let stsu_report =
+        eval::evaluate(&gt, &pred, &visibility, &stsu, &opts).with_context(context)?;
+    let ol_report =
+        eval::evaluate(&gt, &pred, &visibility, &openlane, &opts).with_context(context)?;
+    for (name, r) in [("stsu-v1", &stsu_report), ("openlane-v2", &ol_report)] {
+        let mut text = r.to_json_pretty();
+        text.push('\n');
+        scene::write_bytes_atomic(&a.out.join(format!("metrics-{name}.json")), text.as_bytes())?;
+    }
+    let t_eval = t0.elapsed().as_secs_f64();
+
+    // 4. The report.
+    let t0 = Instant::now();
+    let ds = data::dataset::Dataset::open(&data)?;
+    let model_readme = std::fs::read_to_string(checkpoint.join("README.md")).ok();
+    let mut notes = Vec::new();
+    if model_readme.is_none() {
+        notes.push(format!(
+            "The checkpoint {} has no README.md saying how it was made: its numbers say nothing about the shipped demo model.",
+            checkpoint.display()
+        ));
+    }
+    let mut about = vec![
+        ("model".to_string(), checkpoint.display().to_string()),
+        (
+            "data".to_string(),
+            format!(
+                "{} synthetic validation samples, seed {} (the training set used seed 7)",
+                gt.len(),
+                a.seed
+            ),
+        ),
+        (
+            "synth".to_string(),
+            format!("bevgraph synth {}", synth_argv.join(" ")),
+        ),
+        (
+            "predict".to_string(),
+            format!("bevgraph predict {}", predict_argv.join(" ")),
+        ),
+        (
+            "eval".to_string(),
+            format!(
+                "bevgraph eval --gt {} --pred {} --protocol stsu-v1 | openlane-v2",
+                data.display(),
+                pred_path.display()
+            ),
+        ),
+    ];
+    if let Some(first) = model_readme
+        .as_deref()
+        .and_then(|t| t.lines().find(|l| !l.trim().is_empty()))
+    {
+        about.insert(
+            1,
+            (
+                "model README".to_string(),
+                first.trim_start_matches('#').trim().to_string(),
+            ),
+        );
+    }
+    let inputs = crate::report::ReportInputs {
+        title: "bevgraph demo".into(),
+        about,
+        notes,
+        our_dataset: format!(
+            "{} synthetic validation samples (seed {})",
+            gt.len(),
+            a.seed
+        ),
+        gt: &gt,
+        visibility: &visibility,
+        pred: &pred,
+        dataset: Some(&ds),
+        stsu: Some((&stsu, &stsu_report)),
+        openlane: Some(&ol_report),
+        opts: &opts,
+        cap: a.report_samples,
+    };
+    let files = crate::report::write(&a.out, &inputs)?;
+    let t_report = t0.elapsed().as_secs_f64();
+
+    crate::outln!(
+        "\nbevgraph demo: {} samples in {:.1} s (synth {t_synth:.1} s{}, predict {t_predict:.1} s, eval {t_eval:.1} s, report {t_report:.1} s)",
+        gt.len(),
+        t_all.elapsed().as_secs_f64(),
+        if reused { ", reused" } else { "" }
+    );
+    crate::outln!("headline (values in %, as in the report):");
+    crate::report::print_headline(Some(&stsu_report), Some(&ol_report));
+    crate::outln!("\nreport: {}", files.index.display());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arguments_are_parsed_by_the_commands_own_parser() {
+        let argv: Vec<String> = ["--out", "/tmp/x", "--samples", "3", "--split", "val=1.0"]
+            .map(String::from)
+            .to_vec();
+        let s: crate::synth_cmd::SynthArgs = parse("synth", &argv).expect("synth args");
+        assert_eq!(s.samples, 3);
+        assert_eq!(s.split, 1.0);
+        // The command's defaults apply.
+        assert_eq!(s.size, (800, 448));
+        let bad: Result<crate::synth_cmd::SynthArgs> =
+            parse("synth", &["--samples".to_string(), "x".to_string()]);
+        let msg = format!("{:#}", bad.expect_err("bad"));
+        assert!(msg.starts_with("bevgraph synth --samples x"), "{msg}");
+    }
+}
