@@ -24,6 +24,10 @@ pub enum BenchCommand {
     /// and side by side with the PyTorch reference (bench/stsu_torch.py).
     #[command(after_help = BENCH_MODEL_EXAMPLES)]
     Model(BenchModelArgs),
+    /// Inference: burn, ONNX Runtime and (optionally) PyTorch side by side, with FLOPs and
+    /// the fraction of the f32 peak (needs `--features ort`).
+    #[command(after_help = crate::bench_ort::EXAMPLES)]
+    Ort(crate::bench_ort::BenchOrtArgs),
 }
 
 const BENCH_MODEL_EXAMPLES: &str = "\
@@ -145,6 +149,7 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
         BenchCommand::Eval(a) => bench_eval(a),
         BenchCommand::Synth(a) => bench_synth(a),
         BenchCommand::Model(a) => crate::bench_model::run(a),
+        BenchCommand::Ort(a) => crate::bench_ort::run(a),
     }
 }
 

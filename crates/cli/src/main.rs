@@ -6,8 +6,11 @@
 
 mod bench;
 mod bench_model;
+mod bench_ort;
 mod eval_cmd;
+mod export_cmd;
 mod predict_cmd;
+mod predict_engine;
 mod prepare_cmd;
 mod synth_cmd;
 mod viz_cmd;
@@ -30,13 +33,12 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Run the whole system on the embedded default: synthesise a fresh validation set,
-    /// predict with the demo model, evaluate (stsu-v1, openlane-v2), write the HTML report.
-    #[command(after_help = demo_cmd::EXAMPLES)]
-    Demo(demo_cmd::DemoArgs),
     /// Evaluate predicted scenes against ground truth (protocol stsu-v1 or openlane-v2).
     #[command(after_help = eval_cmd::EXAMPLES)]
     Eval(eval_cmd::EvalArgs),
+    /// Export a checkpoint as an ONNX model (for ONNX Runtime: `predict --engine ort`).
+    #[command(after_help = export_cmd::EXAMPLES)]
+    Export(export_cmd::ExportArgs),
     /// Predict scenes from camera images (files or a dataset's samples) with a checkpoint.
     #[command(after_help = predict_cmd::EXAMPLES)]
     Predict(predict_cmd::PredictArgs),
@@ -65,8 +67,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging(cli.verbose);
     let result = match cli.command {
-        Command::Demo(args) => demo_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
+        Command::Export(args) => export_cmd::run(&args),
         Command::Predict(args) => predict_cmd::run(&args),
         Command::Prepare(cmd) => prepare_cmd::run(&cmd),
         Command::ExportNuscenes(args) => prepare_cmd::run_export(&args),

@@ -14,7 +14,7 @@ use geom::{Pinhole, Roi};
 use image::RgbImage;
 use image::imageops::FilterType;
 use indicatif::{ProgressBar, ProgressStyle};
-use model::{PostProcess, SampleCamera, Stsu, StsuInput};
+use model::{PostProcess, SampleCamera, StsuInput};
 use scene::Scene;
 use viz::{BevStyle, Ground, OverlayStyle, Selection, caption, caption_rgba, draw_bev};
 
@@ -108,6 +108,9 @@ pub struct PredictArgs {
     /// Predict at most the first N images.
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
+    /// The inference engine and its options.
+    #[command(flatten)]
+    pub engine: crate::predict_engine::EngineArgs,
 }
 
 /// The value of `--camera`: intrinsics at the image's own size and the camera height.
@@ -169,7 +172,7 @@ pub fn run(a: &PredictArgs) -> Result<()> {
     let device = Device::default();
     let (net, cfg) = model::checkpoint::load(&a.checkpoint, &device)
         .with_context(|| format!("loading the checkpoint {}", a.checkpoint.display()))?;
-    let net = net.valid();
+    let mut engine = crate::predict_engine::Engine::new(&a.engine, net.valid(), &cfg)?;
     let post = cfg
         .postprocess()
         .with_context(|| format!("the config of the checkpoint {}", a.checkpoint.display()))?;
@@ -209,7 +212,7 @@ pub fn run(a: &PredictArgs) -> Result<()> {
     let batch = usize::try_from(a.batch).unwrap_or(usize::MAX);
     let result: Result<()> = (|| {
         for chunk in jobs.chunks_mut(batch) {
-            let (out, images) = predict_batch(&net, &cfg.input_size, chunk, &device, &post)?;
+            let (out, images) = predict_batch(&mut engine, &cfg.input_size, chunk, &device, &post)?;
             if let Some(dir) = &a.viz {
                 for ((job, scene), img) in chunk.iter().zip(&out).zip(images) {
                     write_picture(dir, job, scene, img, &roi, &mut viz_names)?;
@@ -588,7 +591,7 @@ fn camera_for(job: &Job, w: u32, h: u32) -> Pinhole {
 /// Reads, resizes and runs one batch; returns its scenes and the images at their own size
 /// (for the pictures).
 fn predict_batch(
-    net: &Stsu,
+    engine: &mut crate::predict_engine::Engine,
     input_size: &[usize; 2],
     jobs: &mut [Job],
     device: &Device,
@@ -626,7 +629,7 @@ fn predict_batch(
         originals.push(img);
     }
     let images = Tensor::<4>::from_data(TensorData::new(pixels, [jobs.len(), 3, h, w]), device);
-    let output = net.forward(StsuInput::new(images, &cameras));
+    let output = engine.forward(StsuInput::new(images, &cameras), device)?;
     let tokens: Vec<&str> = jobs.iter().map(|j| j.token.as_str()).collect();
     Ok((post.forward(&output, &tokens), originals))
 }

@@ -6,7 +6,7 @@ use std::f64::consts::PI;
 use burn::nn::attention::MultiHeadAttention;
 use burn::nn::conv::Conv2d;
 use burn::nn::pool::MaxPool2d;
-use burn::nn::{BatchNorm, LayerNorm, LayerNormConfig, Linear, PaddingConfig2d};
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, PaddingConfig2d};
 use burn::prelude::*;
 use model::backbone::{
     Activation, Backbone, BasicBlock, Bottleneck, ConvBnAct, InvertedResidual, MobileNetLayer,
@@ -20,7 +20,7 @@ use model::{Stsu, StsuConfig};
 use prost::Message;
 
 use crate::ExportError;
-use crate::fold::{FoldedConv, fold_conv_bn, host};
+use crate::fold::{ConvWeights, conv_weights, host};
 use crate::graph::{Graph, GraphStats, Val, value_info};
 use crate::proto::{ModelProto, OperatorSetIdProto, StringStringEntryProto, data_type};
 
@@ -99,6 +99,9 @@ pub fn export(
             "input size {h}x{w}: both sides must be positive"
         )));
     }
+    // The model folds its batch norms into the convolutions (`Stsu::fold_batch_norm`,
+    // idempotent); the graph then holds convolutions only.
+    let net = &net.clone().fold_batch_norm();
     let mut e = Emitter {
         g: Graph::default(),
         batch: None,
@@ -124,7 +127,7 @@ pub fn export(
     let x = e.normalize(&images, net.pixel_mean, net.pixel_std);
     let features = e.backbone(&x, &net.backbone)?;
     let head = e.deeplab(&features, &net.head)?;
-    let src = e.conv(&head, &net.input_proj, None, "input_proj")?;
+    let src = e.conv(&head, &net.input_proj, "input_proj")?;
     let [d, hf, wf] = [src.shape[1], src.shape[2], src.shape[3]];
     let pos = e.position(&net.position, [hf, wf], [h, w], &intrinsics, &height)?;
     let src = e.tokens(&src);
@@ -287,19 +290,13 @@ impl Emitter {
         self.g.binary("Div", &y, &s)
     }
 
-    /// A convolution with the batch norm after it folded in.
-    fn conv(
-        &mut self,
-        x: &Val,
-        conv: &Conv2d,
-        bn: Option<&BatchNorm>,
-        path: &str,
-    ) -> Result<Val, ExportError> {
-        let FoldedConv {
+    /// A convolution (the model has folded its batch norm, if any, into it).
+    fn conv(&mut self, x: &Val, conv: &Conv2d, path: &str) -> Result<Val, ExportError> {
+        let ConvWeights {
             shape,
             weight,
             bias,
-        } = fold_conv_bn(conv, bn, path)?;
+        } = conv_weights(conv, path)?;
         if x.shape[1] != shape[1] * conv.groups {
             return Err(ExportError::Unsupported(format!(
                 "{path}: the convolution takes {} channels, its input has {}",
@@ -326,7 +323,7 @@ impl Emitter {
     }
 
     fn conv_bn_act(&mut self, x: &Val, m: &ConvBnAct, path: &str) -> Result<Val, ExportError> {
-        let y = self.conv(x, &m.conv, Some(&m.bn), &format!("{path}.conv"))?;
+        let y = self.conv(x, &m.conv, &format!("{path}.conv"))?;
         Ok(match m.activation {
             Activation::Relu => self.relu(&y),
             Activation::Relu6 => self.g.clip(&y, 0.0, 6.0),
@@ -350,7 +347,7 @@ impl Emitter {
 
     fn resnet(&mut self, x: &Val, n: &ResNet) -> Result<Val, ExportError> {
         let p = "backbone";
-        let y = self.conv(x, &n.conv1, Some(&n.bn1), &format!("{p}.conv1"))?;
+        let y = self.conv(x, &n.conv1, &format!("{p}.conv1"))?;
         let y = self.relu(&y);
         let mut y = self.max_pool(&y, &n.maxpool, &format!("{p}.maxpool"))?;
         for (s, stage) in [&n.layer1, &n.layer2, &n.layer3, &n.layer4]
@@ -375,27 +372,27 @@ impl Emitter {
         path: &str,
     ) -> Result<Val, ExportError> {
         match d {
-            Some(d) => self.conv(x, &d.conv, Some(&d.bn), &format!("{path}.downsample")),
+            Some(d) => self.conv(x, &d.conv, &format!("{path}.downsample")),
             None => Ok(x.clone()),
         }
     }
 
     fn basic_block(&mut self, x: &Val, b: &BasicBlock, path: &str) -> Result<Val, ExportError> {
         let identity = self.shortcut(x, b.downsample.as_ref(), path)?;
-        let y = self.conv(x, &b.conv1, Some(&b.bn1), &format!("{path}.conv1"))?;
+        let y = self.conv(x, &b.conv1, &format!("{path}.conv1"))?;
         let y = self.relu(&y);
-        let y = self.conv(&y, &b.conv2, Some(&b.bn2), &format!("{path}.conv2"))?;
+        let y = self.conv(&y, &b.conv2, &format!("{path}.conv2"))?;
         let y = self.g.binary("Add", &y, &identity);
         Ok(self.relu(&y))
     }
 
     fn bottleneck(&mut self, x: &Val, b: &Bottleneck, path: &str) -> Result<Val, ExportError> {
         let identity = self.shortcut(x, b.downsample.as_ref(), path)?;
-        let y = self.conv(x, &b.conv1, Some(&b.bn1), &format!("{path}.conv1"))?;
+        let y = self.conv(x, &b.conv1, &format!("{path}.conv1"))?;
         let y = self.relu(&y);
-        let y = self.conv(&y, &b.conv2, Some(&b.bn2), &format!("{path}.conv2"))?;
+        let y = self.conv(&y, &b.conv2, &format!("{path}.conv2"))?;
         let y = self.relu(&y);
-        let y = self.conv(&y, &b.conv3, Some(&b.bn3), &format!("{path}.conv3"))?;
+        let y = self.conv(&y, &b.conv3, &format!("{path}.conv3"))?;
         let y = self.g.binary("Add", &y, &identity);
         Ok(self.relu(&y))
     }
@@ -423,7 +420,7 @@ impl Emitter {
             None => x.clone(),
         };
         let h = self.conv_bn_act(&h, &b.dw, &format!("{path}.dw"))?;
-        let y = self.conv(&h, &b.project, Some(&b.bn), &format!("{path}.project"))?;
+        let y = self.conv(&h, &b.project, &format!("{path}.project"))?;
         Ok(if b.use_residual {
             self.g.binary("Add", x, &y)
         } else {

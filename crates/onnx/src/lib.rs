@@ -3,7 +3,7 @@
 //! [`export`] walks a [`model::Stsu`] through its public fields and writes the same
 //! operations as an ONNX graph (our own writer: the protobuf messages of [`proto`] are
 //! declared by hand with `prost`'s derive, so no `protoc` is needed): batch norms folded
-//! into the convolutions ([`fold_conv_bn`]), opset 17, a dynamic batch axis, the
+//! into the convolutions (by the model's `Stsu::fold_batch_norm`), opset 17, a dynamic batch axis, the
 //! positional encodings computed inside the graph from the camera inputs, named inputs
 //! ([`INPUTS`]) and outputs ([`OUTPUTS`]: everything [`model::PostProcess`] needs). The
 //! resolved [`model::StsuConfig`] travels in the file's metadata, so the file alone
@@ -49,7 +49,7 @@ pub use export::{
     ExportOptions, Exported, INPUTS, IR_VERSION, META_CONFIG, META_FLOPS, META_INPUT_SIZE, OPSET,
     OUTPUTS, export, matmul_model,
 };
-pub use fold::{FoldedConv, fold_conv_bn};
+pub use fold::{ConvWeights, conv_weights};
 pub use graph::GraphStats;
 
 /// Why a network cannot be exported or written.

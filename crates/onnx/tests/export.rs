@@ -42,7 +42,7 @@ fn tiny_graph_is_well_formed() {
     assert_eq!(model, exported.model);
     assert_eq!(model.opset_import.len(), 1);
     assert_eq!(model.opset_import[0].version, Some(onnx::OPSET));
-    assert!(onnx::OPSET >= 17);
+    const { assert!(onnx::OPSET >= 17) };
     let graph = model.graph.as_ref().expect("a graph");
 
     let [h, w] = cfg.input_size;

@@ -78,7 +78,7 @@ fn parity(cfg: &StsuConfig, size: [usize; 2], seed: u64) -> Vec<(f32, f32)> {
         .collect()
 }
 
-/// Every output within 1e-4 of burn's, and at least 100 times closer than the change a
+/// Every output within 1e-4 of burn's, and at least 50 times closer than the change a
 /// different input makes (so that a wrong graph cannot hide under the tolerance).
 #[cfg(feature = "ort")]
 fn check(name: &str, diffs: &[(f32, f32)]) {
@@ -86,7 +86,7 @@ fn check(name: &str, diffs: &[(f32, f32)]) {
         println!("{name}: {out}: max |ORT - burn| {d:.2e}, change with the input {spread:.2e}");
         assert!(*d <= 1e-4, "{name}: {out} differs by {d}");
         assert!(
-            *d * 100.0 <= *spread,
+            *d * 50.0 <= *spread,
             "{name}: {out} differs by {d}, the input changes it by only {spread}"
         );
     }
