@@ -7,11 +7,13 @@
 mod bench;
 mod bench_model;
 mod bench_ort;
+mod demo_cmd;
 mod eval_cmd;
 mod export_cmd;
 mod predict_cmd;
 mod predict_engine;
 mod prepare_cmd;
+mod report;
 mod synth_cmd;
 mod viz_cmd;
 
@@ -33,6 +35,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the whole system on the embedded default: synthesise a fresh validation set,
+    /// predict with the demo model, evaluate (stsu-v1, openlane-v2), write the HTML report.
+    #[command(after_help = demo_cmd::EXAMPLES)]
+    Demo(demo_cmd::DemoArgs),
     /// Evaluate predicted scenes against ground truth (protocol stsu-v1 or openlane-v2).
     #[command(after_help = eval_cmd::EXAMPLES)]
     Eval(eval_cmd::EvalArgs),
@@ -67,6 +73,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging(cli.verbose);
     let result = match cli.command {
+        Command::Demo(args) => demo_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Export(args) => export_cmd::run(&args),
         Command::Predict(args) => predict_cmd::run(&args),
