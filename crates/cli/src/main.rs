@@ -15,6 +15,7 @@ mod predict_engine;
 mod prepare_cmd;
 mod report;
 mod synth_cmd;
+mod train_cmd;
 mod viz_cmd;
 
 use std::process::ExitCode;
@@ -60,6 +61,10 @@ enum Command {
     /// ground truth.
     #[command(after_help = synth_cmd::EXAMPLES)]
     Synth(synth_cmd::SynthArgs),
+    /// Train a model on a dataset (AdamW, validation with stsu-v1, best / last checkpoints,
+    /// --resume).
+    #[command(after_help = train_cmd::EXAMPLES)]
+    Train(train_cmd::TrainArgs),
     /// Draw scenes: the BEV of predictions (junctions merged) beside the ground truth, and
     /// the camera image with the scene projected onto it.
     #[command(after_help = viz_cmd::EXAMPLES)]
@@ -80,6 +85,7 @@ fn main() -> ExitCode {
         Command::Prepare(cmd) => prepare_cmd::run(&cmd),
         Command::ExportNuscenes(args) => prepare_cmd::run_export(&args),
         Command::Synth(args) => synth_cmd::run(&args),
+        Command::Train(args) => train_cmd::run(&args),
         Command::Viz(args) => viz_cmd::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };

@@ -101,7 +101,7 @@ fn dataset(n: usize) -> Data {
 }
 
 #[test]
-fn trains_logs_checkpoints_and_resumes_exactly() {
+fn trains_logs_checkpoints_and_resumes() {
     let data = dataset(8);
     let tmp = tempfile::tempdir().expect("tmp");
     let cfg = tiny_config();

@@ -1,0 +1,183 @@
+//! `bevgraph train`: trains a model on a dataset directory into a run directory
+//! (crate `train`), with a progress bar and a line per validation.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use train::config::{DEFAULT_PRETRAINED, Duration, TrainConfig};
+use train::trainer::{EvalRecord, Observer, StepRecord, TrainOptions};
+
+pub const EXAMPLES: &str = "\
+Examples:
+  bevgraph synth --out data/synth --samples 3000 --seed 7
+  scripts/fetch-weights.sh
+  bevgraph train --config configs/train/synth-small.toml --data data/synth --out runs/small
+  bevgraph train --data data/synth --out runs/small --resume            # after a stop or kill
+  bevgraph train --data data/synth --out runs/small --resume --steps 3000   # train longer
+  bevgraph predict --checkpoint runs/small/best --dataset data/synth --out pred.jsonl
+
+RUN/train.json is the resolved config, RUN/log.jsonl has one line per step (loss terms,
+learning rates, gradient norm, samples/s) and per validation (the stsu-v1 metrics),
+RUN/last is the latest checkpoint (with the optimizer state, for --resume) and RUN/best
+the one with the best validation M-F; both load in `bevgraph predict --checkpoint`.
+A checkpoint is replaced as a whole: a run killed at any moment resumes from its last
+checkpoint. The pretrained MobileNetV2 weights are read from
+.cache/weights/mobilenet_v2-b0353104.pth (scripts/fetch-weights.sh; the directory can be
+changed with BEVGRAPH_WEIGHTS_DIR).";
+
+/// Arguments of `bevgraph train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The training config (configs/train/NAME.toml). With --resume the run's own
+    /// RUN/train.json is used instead.
+    #[arg(long, value_name = "FILE", required_unless_present = "resume")]
+    pub config: Option<PathBuf>,
+    /// The dataset directory (`bevgraph synth` or `bevgraph prepare` output).
+    #[arg(long, value_name = "DIR")]
+    pub data: PathBuf,
+    /// The run directory (created; must not hold a run unless --resume).
+    #[arg(long, value_name = "RUN")]
+    pub out: PathBuf,
+    /// Continue the run in --out from RUN/last (weights, optimizer state, step, data order).
+    #[arg(long)]
+    pub resume: bool,
+    /// Data loader threads (overrides the config's loader.threads; 0: all cores).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// Train for this many steps in total (overrides the config's steps / epochs).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub steps: Option<u64>,
+}
+
+/// Runs the training.
+pub fn run(a: &TrainArgs) -> Result<()> {
+    let config_path = if a.resume {
+        if a.config.is_some() {
+            eprintln!(
+                "note: resuming with {} (the run's resolved config); --config is not read",
+                a.out.join(train::run::CONFIG_FILE).display()
+            );
+        }
+        a.out.join(train::run::CONFIG_FILE)
+    } else {
+        a.config.clone().context("--config is required")?
+    };
+    let mut cfg = TrainConfig::load(&config_path)
+        .with_context(|| format!("reading the training config {}", config_path.display()))?;
+    if let Some(n) = a.steps {
+        cfg.duration = Duration::Steps(n);
+    }
+    if let Some(t) = a.threads {
+        cfg.loader.threads = crate::resolve_threads(t);
+    }
+    if !a.resume && cfg.pretrained.as_deref() == Some(std::path::Path::new(DEFAULT_PRETRAINED)) {
+        if let Some(dir) = std::env::var_os("BEVGRAPH_WEIGHTS_DIR") {
+            cfg.pretrained = Some(PathBuf::from(dir).join(model::pretrained::MOBILENET_V2_FILE));
+        }
+    }
+    let opts = TrainOptions {
+        run_dir: a.out.clone(),
+        resume: a.resume,
+        stop_at: None,
+    };
+    let mut progress = Progress::new();
+    let result = train::trainer::train(&cfg, &a.data, &opts, &mut progress);
+    progress.bar.finish_and_clear();
+    let summary = result.with_context(|| format!("training into {}", a.out.display()))?;
+    let best = summary
+        .best
+        .map_or("no validation".to_owned(), |(m_f, step)| {
+            format!("best M-F {m_f:.4} at step {step}")
+        });
+    crate::outln!(
+        "trained steps {}..{} into {} ({:.2} samples/s); {best}; checkpoints {} and {}",
+        summary.first_step,
+        summary.steps,
+        a.out.display(),
+        summary.samples_per_s,
+        a.out.join(train::run::LAST).display(),
+        a.out.join(train::run::BEST).display(),
+    );
+    Ok(())
+}
+
+/// The progress bar (hidden when stderr is not a terminal, then a line every 10 steps).
+struct Progress {
+    bar: ProgressBar,
+    terminal: bool,
+    /// Running means of the loss terms (exponential, 0.9).
+    running: Option<[f64; 4]>,
+}
+
+impl Progress {
+    fn new() -> Self {
+        let terminal = std::io::stderr().is_terminal();
+        let bar = ProgressBar::with_draw_target(
+            Some(0),
+            if terminal {
+                ProgressDrawTarget::stderr()
+            } else {
+                ProgressDrawTarget::hidden()
+            },
+        );
+        bar.set_style(
+            ProgressStyle::with_template("{spinner} train [{bar:25}] {pos}/{len} eta {eta} {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        Progress {
+            bar,
+            terminal,
+            running: None,
+        }
+    }
+}
+
+impl Observer for Progress {
+    fn start(&mut self, first: u64, total: u64) {
+        self.bar.set_length(total);
+        self.bar.set_position(first);
+        if first > 0 {
+            crate::outln!("resuming at step {first} of {total}");
+        }
+    }
+
+    fn step(&mut self, r: &StepRecord) {
+        let l = &r.loss;
+        let now = [l.total, l.lane_class, l.lane_control, l.association];
+        let run = match self.running {
+            Some(prev) => std::array::from_fn(|i| 0.9 * prev[i] + 0.1 * now[i]),
+            None => now,
+        };
+        self.running = Some(run);
+        let msg = format!(
+            "loss {:.3} (cls {:.3} ctl {:.3} assoc {:.3}) |g| {:.2} {:.1} samples/s",
+            run[0], run[1], run[2], run[3], r.grad_norm, r.samples_per_s
+        );
+        self.bar.set_position(r.step + 1);
+        if self.terminal {
+            self.bar.set_message(msg);
+        } else if r.step % 10 == 0 {
+            crate::outln!("step {} {msg}", r.step);
+        }
+    }
+
+    fn eval(&mut self, r: &EvalRecord) {
+        self.bar.suspend(|| {
+            crate::outln!(
+                "eval at step {}: M-F {:.4} detection {:.4} C-IoU {:.4} mIoU {:.4} ({} samples, {:.1} s){}",
+                r.step,
+                r.m_f,
+                r.detection,
+                r.c_iou,
+                r.miou,
+                r.samples,
+                r.seconds,
+                if r.best { ", best so far" } else { "" }
+            );
+        });
+    }
+}
