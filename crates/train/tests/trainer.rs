@@ -215,7 +215,7 @@ fn nan_guard_names_the_step_and_the_term() {
         }
         other => panic!("expected the NaN guard, got {other}"),
     }
-    assert!(e.to_string().starts_with(&format!("step ")), "{e}");
+    assert!(e.to_string().starts_with("step "), "{e}");
 }
 
 #[test]
