@@ -2,7 +2,7 @@
 //! (crate `train`), with a progress bar and a line per validation.
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -73,10 +73,13 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     if let Some(t) = a.threads {
         cfg.loader.threads = crate::resolve_threads(t);
     }
-    if !a.resume && cfg.pretrained.as_deref() == Some(std::path::Path::new(DEFAULT_PRETRAINED)) {
-        if let Some(dir) = std::env::var_os("BEVGRAPH_WEIGHTS_DIR") {
-            cfg.pretrained = Some(PathBuf::from(dir).join(model::pretrained::MOBILENET_V2_FILE));
-        }
+    let default_weights = cfg.pretrained.as_deref() == Some(Path::new(DEFAULT_PRETRAINED));
+    if let (false, true, Some(dir)) = (
+        a.resume,
+        default_weights,
+        std::env::var_os("BEVGRAPH_WEIGHTS_DIR"),
+    ) {
+        cfg.pretrained = Some(PathBuf::from(dir).join(model::pretrained::MOBILENET_V2_FILE));
     }
     let opts = TrainOptions {
         run_dir: a.out.clone(),
@@ -160,7 +163,7 @@ impl Observer for Progress {
         self.bar.set_position(r.step + 1);
         if self.terminal {
             self.bar.set_message(msg);
-        } else if r.step % 10 == 0 {
+        } else if r.step.is_multiple_of(10) {
             crate::outln!("step {} {msg}", r.step);
         }
     }
