@@ -193,7 +193,11 @@ pub(crate) fn classes_of(protocol: &Protocol) -> Result<ClassList> {
     })
 }
 
-pub(crate) fn read(path: &Path, kind: SceneKind, classes: &ClassList) -> Result<scene::ReadOutcome> {
+pub(crate) fn read(
+    path: &Path,
+    kind: SceneKind,
+    classes: &ClassList,
+) -> Result<scene::ReadOutcome> {
     let outcome = scene::read_scenes(path, &ReadOptions { kind, classes })?;
     for w in &outcome.warnings {
         eprintln!("warning: {w}");

@@ -152,6 +152,8 @@ fn predict_with_onnx_runtime_gives_the_burn_scenes() {
         eprintln!(
             "SKIPPED predict_with_onnx_runtime_gives_the_burn_scenes: the `ort` feature is off"
         );
+        // Not needless with the `ort` feature: the block below follows.
+        #[allow(clippy::needless_return)]
         return;
     }
     #[cfg(feature = "ort")]

@@ -2,6 +2,11 @@
 //! and, through the same post-processing, the same scenes. Needs libonnxruntime
 //! (`scripts/fetch-onnxruntime.sh`) and the `ort` feature; says SKIPPED otherwise (and
 //! fails when `BEVGRAPH_REQUIRE_ORT=1`).
+// Without the `ort` feature only the skip paths compile.
+#![cfg_attr(
+    not(feature = "ort"),
+    allow(unused_imports, dead_code, clippy::needless_return)
+)]
 
 mod common;
 
