@@ -433,12 +433,14 @@ class Transformer(nn.Module):
         self.decoder = Stack(
             [DecoderLayer(d, h, ff) for _ in range(cfg["num_decoder_layers"])], nn.LayerNorm(d)
         )
+        # The decoder starts from the query embeddings instead of zeros (absent = off).
+        self.query_as_target = bool(cfg.get("query_as_target", False))
 
     def forward(self, src, pos, query_pos):
         memory = src
         for layer in self.encoder.layers:
             memory = layer(memory, pos)
-        out = torch.zeros_like(query_pos)
+        out = query_pos.clone() if self.query_as_target else torch.zeros_like(query_pos)
         hs = []
         for layer in self.decoder.layers:
             out = layer(out, query_pos, memory, pos)

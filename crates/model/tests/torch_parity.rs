@@ -122,6 +122,13 @@ fn output_stride_8_and_other_encodings_match_pytorch() {
     );
 }
 
+#[test]
+fn decoder_started_from_the_queries_matches_pytorch() {
+    let mut cfg = StsuConfig::tiny();
+    cfg.transformer.query_as_target = true;
+    parity(&cfg, "decoder_started_from_the_queries_matches_pytorch");
+}
+
 /// The tensor `name` of a safetensors file.
 fn tensor<const D: usize>(store: &mut SafetensorsStore, name: &str, dev: &Device) -> Tensor<D> {
     let t = store

@@ -143,7 +143,11 @@ pub fn export(
         )?;
     }
     let batch_shape = e.g.shape_of(&query_pos);
-    let mut tgt = e.g.filled(&batch_shape, 0.0, query_pos.shape.clone());
+    let mut tgt = if net.transformer.query_as_target {
+        query_pos.clone()
+    } else {
+        e.g.filled(&batch_shape, 0.0, query_pos.shape.clone())
+    };
     for (i, layer) in net.transformer.decoder.layers.iter().enumerate() {
         tgt = e.decoder_layer(
             &tgt,

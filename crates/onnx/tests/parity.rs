@@ -139,6 +139,10 @@ fn other_backbones_and_output_stride_8_match_burn() {
         let mut image = StsuConfig::tiny();
         image.position.kind = model::position::PositionEncodingKind::Image;
         check("tiny, image encoding", &parity(&image, [64, 96], 51));
+        // The decoder started from the query embeddings.
+        let mut qtgt = StsuConfig::tiny();
+        qtgt.transformer.query_as_target = true;
+        check("tiny, query as target", &parity(&qtgt, [64, 112], 61));
     }
 }
 

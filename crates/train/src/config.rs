@@ -167,6 +167,7 @@ struct ModelSection {
     n_heads: Option<usize>,
     encoder_layers: Option<usize>,
     decoder_layers: Option<usize>,
+    query_as_target: Option<bool>,
     dropout: Option<f64>,
     lane_queries: Option<usize>,
     object_queries: Option<usize>,
@@ -502,6 +503,9 @@ fn resolve_model(m: &ModelSection, path: &Path) -> Result<StsuConfig, ConfigErro
     }
     if let Some(v) = m.decoder_layers {
         t.num_decoder_layers = v;
+    }
+    if let Some(v) = m.query_as_target {
+        t.query_as_target = v;
     }
     if let Some(v) = m.dropout {
         t.dropout = v;

@@ -71,6 +71,13 @@ pub struct TransformerConfig {
     /// Decoder layers (small: 3, large: 4).
     #[config(default = 3)]
     pub num_decoder_layers: usize,
+    /// Start the decoder from the learned query embeddings instead of zeros (they are still
+    /// added to queries and keys in every layer). Off = DETR and the paper. On is what makes
+    /// short CPU runs learn: with zero targets every query starts identical and, in a
+    /// 700-step synth-small run, all 50 collapsed onto one mean curve (detection 0.07 at step
+    /// 100, falling to 0.015), while starting from the embeddings gave detection 0.64 at step 100.
+    #[config(default = false)]
+    pub query_as_target: bool,
 }
 
 impl TransformerConfig {
@@ -118,6 +125,7 @@ impl TransformerConfig {
                     .collect(),
                 norm: LayerNormConfig::new(self.d_model).init(device),
             },
+            query_as_target: self.query_as_target,
         }
     }
 }
@@ -194,14 +202,18 @@ impl Transformer {
     }
 }
 
-/// DETR's transformer: the decoder queries start at zero and carry their learned embedding
-/// as `query_pos`.
+/// DETR's transformer: the decoder queries start at zero (or, with
+/// [`TransformerConfig::query_as_target`], at their learned embedding) and carry their
+/// learned embedding as `query_pos`.
 #[derive(Module, Debug)]
 pub struct Transformer {
     /// The encoder.
     pub encoder: TransformerEncoder,
     /// The decoder.
     pub decoder: TransformerDecoder,
+    /// The decoder starts from `query_pos` instead of zeros.
+    #[module(skip)]
+    pub query_as_target: bool,
 }
 
 impl Transformer {
@@ -232,7 +244,11 @@ impl Transformer {
         memory: Tensor<3>,
         pos: Tensor<3>,
     ) -> Vec<Tensor<3>> {
-        let tgt = query_pos.zeros_like();
+        let tgt = if self.query_as_target {
+            query_pos.clone()
+        } else {
+            query_pos.zeros_like()
+        };
         self.decoder.forward(tgt, query_pos, memory, pos)
     }
 }
