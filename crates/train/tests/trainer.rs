@@ -100,8 +100,20 @@ fn dataset(n: usize) -> Data {
     Data { _tmp: tmp, dir }
 }
 
+/// Training reseeds the device's global random generator at every step (dropout masks
+/// depend on the seed and the step), so tests that train in this binary would reseed each
+/// other's generator when run in parallel: they take turns.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 #[test]
 fn trains_logs_checkpoints_and_resumes() {
+    let _serial = serial();
     let data = dataset(8);
     let tmp = tempfile::tempdir().expect("tmp");
     let cfg = tiny_config();
@@ -191,6 +203,7 @@ fn trains_logs_checkpoints_and_resumes() {
 
 #[test]
 fn nan_guard_names_the_step_and_the_term() {
+    let _serial = serial();
     let data = dataset(4);
     let tmp = tempfile::tempdir().expect("tmp");
     let mut cfg = tiny_config();
@@ -220,6 +233,7 @@ fn nan_guard_names_the_step_and_the_term() {
 
 #[test]
 fn missing_pretrained_weights_say_how_to_get_them() {
+    let _serial = serial();
     let data = dataset(4);
     let tmp = tempfile::tempdir().expect("tmp");
     let mut cfg = tiny_config();
@@ -239,6 +253,7 @@ fn missing_pretrained_weights_say_how_to_get_them() {
 /// the targets.
 #[test]
 fn overfits_one_small_batch() {
+    let _serial = serial();
     let data = dataset(4); // 3 train samples
     let tmp = tempfile::tempdir().expect("tmp");
     let mut cfg = tiny_config();
