@@ -86,15 +86,16 @@ fn check(cfg: &StsuConfig, what: &str) {
             assert!(stem.folded && stem.conv.bias.is_some(), "{what}");
         }
     }
-    let fast = folded.forward(input);
+    let fast = folded.forward(input.clone());
     for ((name, a), (_, b)) in outputs(&plain).into_iter().zip(outputs(&fast)) {
         let scale = a.clone().abs().max().into_scalar::<f32>();
         let diff = common::max_diff(a, b);
         assert!(diff < 1e-4, "{what} {name}: {diff} (values up to {scale})");
     }
-    // Folding twice is folding once.
+    // Folding twice is folding once. The same input tensor: a new one drawn from the
+    // device's generator differs when other tests in this binary reseed it meanwhile.
     let twice = folded.clone().fold_batch_norm();
-    let again = twice.forward(common::input(cfg, &[false, true], &dev, 32));
+    let again = twice.forward(input);
     assert_eq!(
         common::max_diff(again.objects.boxes, fast.objects.boxes),
         0.0,
