@@ -116,6 +116,21 @@ pub enum DataError {
     Scene(#[from] SceneError),
 }
 
+/// A [`DataError::Invalid`] about a file as a whole (no line or column).
+pub(crate) fn invalid(
+    path: &Path,
+    field: impl Into<String>,
+    message: impl Into<String>,
+) -> DataError {
+    DataError::Invalid {
+        path: path.to_path_buf(),
+        line: None,
+        column: None,
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
 fn located(
     path: &Path,
     line: Option<usize>,

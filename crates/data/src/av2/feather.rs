@@ -29,20 +29,8 @@ pub struct Table {
     rows: usize,
 }
 
-/// An error about `path`, optionally at a column.
-pub(crate) fn invalid(
-    path: &Path,
-    field: impl Into<String>,
-    message: impl Into<String>,
-) -> DataError {
-    DataError::Invalid {
-        path: path.to_path_buf(),
-        line: None,
-        column: None,
-        field: field.into(),
-        message: message.into(),
-    }
-}
+/// An error about a file, without a line (shared with the other sources).
+pub(crate) use crate::dataset::invalid;
 
 impl Table {
     /// Reads the feather file at `path` (all record batches).

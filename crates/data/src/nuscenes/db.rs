@@ -29,20 +29,8 @@ pub const CAM_FRONT: &str = "CAM_FRONT";
 /// The roof lidar's channel.
 pub const LIDAR_TOP: &str = "LIDAR_TOP";
 
-/// An error about a file, without a line.
-pub(crate) fn invalid(
-    path: &Path,
-    field: impl Into<String>,
-    message: impl Into<String>,
-) -> DataError {
-    DataError::Invalid {
-        path: path.to_path_buf(),
-        line: None,
-        column: None,
-        field: field.into(),
-        message: message.into(),
-    }
-}
+/// An error about a file, without a line (shared with the other sources).
+pub(crate) use crate::dataset::invalid;
 
 /// The records of one table, indexed by token.
 #[derive(Debug)]
