@@ -2,7 +2,8 @@
 # SPDX-License-Identifier: MIT OR Apache-2.0
 #
 # Installs the Python of the PyTorch reference (bench/stsu_torch.py) from PyPI into a virtual
-# environment: torch, numpy, safetensors. Prints the Python to use, e.g.
+# environment: torch, numpy, safetensors, and scipy (linear_sum_assignment, for the training
+# benchmark's matcher). Prints the Python to use, e.g.
 #   BEVGRAPH_TORCH_PYTHON=$(bench/setup.sh --print) cargo test -p model --test torch_parity
 #
 # usage: bench/setup.sh [--venv DIR] [--print]
@@ -24,6 +25,7 @@ set -euo pipefail
 TORCH_VERSION=2.15.0
 NUMPY_VERSION=2.4.6
 SAFETENSORS_VERSION=0.8.0
+SCIPY_VERSION=1.17.1
 # The shared libraries torch 2.15.0's libtorch links (its Requires-Dist pins).
 CUDA_LIBS=(
     nvidia-cuda-runtime==13.2.86
@@ -50,28 +52,28 @@ while [[ $# -gt 0 ]]; do
     case "$1" in
         --venv) VENV="${2:?--venv needs a directory}"; shift 2 ;;
         --print) PRINT=1; shift ;;
-        -h | --help) sed -n '4,19p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        -h | --help) sed -n '4,20p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "setup.sh: unknown argument $1" >&2; exit 2 ;;
     esac
 done
 
 PY="$VENV/bin/python"
 check() {
-    "$PY" -c "import torch, numpy, safetensors; assert torch.__version__.startswith('$TORCH_VERSION'), torch.__version__" 2>/dev/null
+    "$PY" -c "import torch, numpy, safetensors, scipy; assert torch.__version__.startswith('$TORCH_VERSION'), torch.__version__" 2>/dev/null
 }
 if ! check; then
-    echo "bench/setup.sh: installing torch $TORCH_VERSION (CPU use), numpy, safetensors into $VENV" >&2
+    echo "bench/setup.sh: installing torch $TORCH_VERSION (CPU use), numpy, safetensors, scipy into $VENV" >&2
     [[ -x "$PY" ]] || "${PYTHON:-python3}" -m venv "$VENV"
     pip() { "$PY" -m pip install --quiet --disable-pip-version-check "$@" >&2; }
     start=$(date +%s)
     pip --no-deps "torch==$TORCH_VERSION"
     pip --no-deps "${CUDA_LIBS[@]}"
-    pip "${PURE[@]}" "numpy==$NUMPY_VERSION" "safetensors==$SAFETENSORS_VERSION"
+    pip "${PURE[@]}" "numpy==$NUMPY_VERSION" "safetensors==$SAFETENSORS_VERSION" "scipy==$SCIPY_VERSION"
     check || { echo "bench/setup.sh: torch does not import from $VENV" >&2; exit 1; }
     echo "bench/setup.sh: done in $(($(date +%s) - start)) s, $(du -sh "$VENV" | cut -f1) on disk" >&2
 fi
 if ((PRINT)); then
     echo "$PY"
 else
-    "$PY" -c 'import sys, torch, numpy, safetensors; print(f"{sys.executable}: Python {sys.version.split()[0]}, torch {torch.__version__}, numpy {numpy.__version__}, safetensors {safetensors.__version__}")'
+    "$PY" -c 'import sys, torch, numpy, safetensors, scipy; print(f"{sys.executable}: Python {sys.version.split()[0]}, torch {torch.__version__}, numpy {numpy.__version__}, safetensors {safetensors.__version__}, scipy {scipy.__version__}")'
 fi

@@ -22,6 +22,14 @@ Commands (run `bench/setup.sh` first for a Python with torch, numpy and safetens
   bench DIR --threads N      times the forward pass on io.safetensors's input: --warmup
         [--runs R] [--warmup W] [--channels-last] [--json FILE]
                              untimed runs, then the median of --runs; torch.set_num_threads(N)
+  train-bench DIR --threads N
+        [--warmup W] [--channels-last] [--json FILE]
+                             DIR from `bevgraph bench train --export DIR`: config.json and
+                             weights.safetensors (the initial weights), train.json (the
+                             resolved training config), targets.json (per step: the input file,
+                             the GT targets and the learning rates); runs crates/train's step
+                             (matching with scipy, the set criterion, backward, clipping, AdamW)
+                             on each batch and reports the median step time after W steps
   torchvision-resnet OUT     writes OUT/resnet.pth, a torchvision-layout ResNet state dict
         [--block basic|bottleneck] [--layers 1,1,1,1] [--width 8] [--seed 0]
                              (conv1, bn1, layer1.0.conv1, ..., downsample.0/1, fc), and
@@ -768,6 +776,193 @@ def cmd_torchvision_resnet(a):
     return 0
 
 
+# ---------------------------------------------------------------- training: the step of crates/train
+
+
+def angle_distance(a, b):
+    """|cos 2a - cos 2b| + |sin 2a - sin 2b| (broadcasting)."""
+    return (torch.cos(2 * a) - torch.cos(2 * b)).abs() + (torch.sin(2 * a) - torch.sin(2 * b)).abs()
+
+
+class SetCriterion:
+    """crates/train's HungarianMatcher + SetCriterion (SPEC section 7), from the resolved
+    train.json: lanes matched on class probability and L1 over the control points, objects on
+    class, centre, size and angle; cross-entropy with no-object weights, L1 terms over the
+    number of GT lanes / objects of the batch, the angle loss, and the association BCE (with
+    pos_weight) over every ordered pair of matched estimates; the earlier decoder layers' terms
+    added when aux_loss is on."""
+
+    def __init__(self, tcfg, aux):
+        self.w = tcfg["loss"]
+        self.c = tcfg["matcher"]
+        self.aux = aux
+
+    @torch.no_grad()
+    def match(self, out, targets):
+        from scipy.optimize import linear_sum_assignment
+
+        lanes, objects = out["lanes"], out["objects"]
+        b, n, r, _ = lanes["control"].shape
+        matches = []
+        for s, t in enumerate(targets):
+            m = {"lanes": [], "objects": []}
+            gt = torch.tensor(t["lane_control"], dtype=torch.float32).reshape(-1, 2 * r)
+            if len(gt):
+                prob = lanes["logits"][s].softmax(-1)[:, 1:2]
+                cost = torch.cdist(lanes["control"][s].reshape(n, 2 * r), gt, p=1) * self.c["cost_control"]
+                cost = cost - prob * self.c["cost_class"]
+                m["lanes"] = sorted(zip(*linear_sum_assignment(cost.numpy())))
+            boxes = torch.tensor(t["object_boxes"], dtype=torch.float32).reshape(-1, 5)
+            if len(boxes):
+                cls = torch.tensor(t["object_classes"], dtype=torch.long)
+                prob = objects["logits"][s].softmax(-1)[:, cls]
+                pred = objects["boxes"][s]
+                cost = (
+                    torch.cdist(pred[:, :2], boxes[:, :2], p=1) * self.c["cost_center"]
+                    + torch.cdist(pred[:, 2:4], boxes[:, 2:4], p=1) * self.c["cost_size"]
+                    + angle_distance(pred[:, 4:5], boxes[:, 4:5].T) * self.c["cost_angle"]
+                    - prob * self.c["cost_object_class"]
+                )
+                m["objects"] = sorted(zip(*linear_sum_assignment(cost.numpy())))
+            matches.append(m)
+        return matches
+
+    def layer(self, out, targets):
+        w = self.w
+        lanes, objects = out["lanes"], out["objects"]
+        b, n, r, _ = lanes["control"].shape
+        matches = self.match(out, targets)
+        zero = lanes["logits"].sum() * 0.0
+        # lanes
+        y = torch.zeros(b * n, dtype=torch.long)
+        rows, gts, assoc_x, assoc_y = [], [], [], []
+        for s, m in enumerate(matches):
+            for q, t in m["lanes"]:
+                y[s * n + q] = 1
+                rows.append(s * n + q)
+                gts.append(targets[s]["lane_control"][t])
+            inc = targets[s]["incidence"]
+            for qi, ti in m["lanes"]:
+                for qj, tj in m["lanes"]:
+                    assoc_x.append((s * n + qi) * n + qj)
+                    assoc_y.append(1.0 if inc[ti][tj] else 0.0)
+        lane_class = F.cross_entropy(
+            lanes["logits"].reshape(b * n, 2), y, weight=torch.tensor([w["lane_no_object"], 1.0])
+        )
+        if rows:
+            num_lanes = max(sum(len(t["lane_control"]) for t in targets), 1)
+            pred = lanes["control"].reshape(b * n, 2 * r)[torch.tensor(rows)]
+            gt = torch.tensor(gts, dtype=torch.float32).reshape(len(rows), 2 * r)
+            lane_control = (pred - gt).abs().sum() / num_lanes
+            x = lanes["assoc_logits"].reshape(-1)[torch.tensor(assoc_x)]
+            association = F.binary_cross_entropy_with_logits(
+                x, torch.tensor(assoc_y), pos_weight=torch.tensor(w["association_pos_weight"])
+            )
+        else:
+            lane_control = association = zero
+        # objects
+        _, mq, c1 = objects["logits"].shape
+        y = torch.full((b * mq,), c1 - 1, dtype=torch.long)
+        rows, gts = [], []
+        for s, m in enumerate(matches):
+            for q, t in m["objects"]:
+                y[s * mq + q] = targets[s]["object_classes"][t]
+                rows.append(s * mq + q)
+                gts.append(targets[s]["object_boxes"][t])
+        cw = torch.ones(c1)
+        cw[-1] = w["object_no_object"]
+        object_class = F.cross_entropy(objects["logits"].reshape(b * mq, c1), y, weight=cw)
+        if rows:
+            num_objects = max(sum(len(t["object_boxes"]) for t in targets), 1)
+            pred = objects["boxes"].reshape(b * mq, 5)[torch.tensor(rows)]
+            gt = torch.tensor(gts, dtype=torch.float32)
+            center = (pred[:, :2] - gt[:, :2]).abs().sum() / num_objects
+            size = (pred[:, 2:4] - gt[:, 2:4]).abs().sum() / num_objects
+            angle = angle_distance(pred[:, 4], gt[:, 4]).sum() / num_objects
+        else:
+            center = size = angle = zero
+        terms = {
+            "lane_class": lane_class, "lane_control": lane_control, "association": association,
+            "object_class": object_class, "object_center": center, "object_size": size, "object_angle": angle,
+        }
+        weighted = sum(v * w[k] for k, v in terms.items())
+        return terms, weighted
+
+    def __call__(self, outs, targets):
+        terms, total = self.layer(outs[-1], targets)
+        aux_total = total * 0.0
+        if self.aux:
+            for o in outs[:-1]:
+                aux_total = aux_total + self.layer(o, targets)[1]
+        terms["aux_total"] = aux_total
+        terms["total"] = total + aux_total
+        return terms
+
+
+def cmd_train_bench(a):
+    """Times crates/train's step on the batches `bevgraph bench train` exported."""
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(0)
+    directory = Path(a.dir)
+    net, cfg = load_model(directory)
+    net.train()
+    tcfg = json.loads((directory / "train.json").read_text())
+    steps = json.loads((directory / "targets.json").read_text())
+    criterion = SetCriterion(tcfg, cfg.get("aux_loss", False))
+    o = tcfg["optimizer"]
+    backbone = [p for k, p in net.named_parameters() if k.startswith("backbone.")]
+    rest = [p for k, p in net.named_parameters() if not k.startswith("backbone.")]
+    optim = torch.optim.AdamW(
+        [{"params": rest, "lr": o["lr"]}, {"params": backbone, "lr": o["backbone_lr"]}],
+        betas=(o["beta1"], o["beta2"]), eps=o["epsilon"], weight_decay=o["weight_decay"],
+    )
+    if a.channels_last:
+        net = net.to(memory_format=torch.channels_last)
+    times, losses = [], []
+    for i, st in enumerate(steps):
+        io = load_file(directory / st["inputs"])
+        args = inputs_of(io)
+        if a.channels_last:
+            args = (args[0].contiguous(memory_format=torch.channels_last),) + args[1:]
+        optim.param_groups[0]["lr"] = st["lr"]
+        optim.param_groups[1]["lr"] = st["backbone_lr"]
+        t = time.perf_counter()
+        terms = criterion(net(*args), st["targets"])
+        optim.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        if o["clip_norm"] > 0:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), o["clip_norm"])
+        optim.step()
+        loss = {k: v.item() for k, v in terms.items()}
+        ms = (time.perf_counter() - t) * 1e3
+        losses.append(loss)
+        if i >= a.warmup:
+            times.append(ms)
+    batch = int(args[0].shape[0])
+    med = statistics.median(times)
+    result = {
+        "engine": "pytorch" + ("-channels-last" if a.channels_last else ""),
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "batch": batch,
+        "steps": len(times),
+        "warmup": a.warmup,
+        "median_ms": med,
+        "min_ms": min(times),
+        "samples_per_s": batch / (med / 1e3),
+        "times_ms": times,
+        "losses": losses,
+    }
+    print(
+        f"pytorch {torch.__version__}: batch {batch}, {result['threads']} threads, median step "
+        f"{med:.0f} ms over {len(times)} steps ({result['samples_per_s']:.2f} samples/s), "
+        f"first loss {losses[0]['total']:.4f}"
+    )
+    if a.json:
+        Path(a.json).write_text(json.dumps(result, indent=1))
+    return 0
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -781,6 +976,12 @@ def main(argv=None):
     b.add_argument("--warmup", type=int, default=2)
     b.add_argument("--channels-last", action="store_true")
     b.add_argument("--json")
+    t = sub.add_parser("train-bench", help="training step time (bevgraph bench train's batches)")
+    t.add_argument("dir")
+    t.add_argument("--threads", type=int, required=True)
+    t.add_argument("--warmup", type=int, default=2)
+    t.add_argument("--channels-last", action="store_true")
+    t.add_argument("--json")
     r = sub.add_parser("torchvision-resnet", help="a torchvision-layout ResNet checkpoint")
     r.add_argument("out")
     r.add_argument("--block", choices=["basic", "bottleneck"], default="basic")
@@ -788,7 +989,12 @@ def main(argv=None):
     r.add_argument("--width", type=int, default=8)
     r.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
-    return {"check": cmd_check, "bench": cmd_bench, "torchvision-resnet": cmd_torchvision_resnet}[a.cmd](a)
+    return {
+        "check": cmd_check,
+        "bench": cmd_bench,
+        "train-bench": cmd_train_bench,
+        "torchvision-resnet": cmd_torchvision_resnet,
+    }[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,10 @@ pub enum BenchCommand {
     /// the fraction of the f32 peak (needs `--features ort`).
     #[command(after_help = crate::bench_ort::EXAMPLES)]
     Ort(crate::bench_ort::BenchOrtArgs),
+    /// Training throughput of a config's step (samples per second), side by side with the
+    /// PyTorch reference doing the same step (bench/stsu_torch.py train-bench).
+    #[command(after_help = crate::bench_train::EXAMPLES)]
+    Train(crate::bench_train::BenchTrainArgs),
 }
 
 const BENCH_MODEL_EXAMPLES: &str = "\
@@ -150,6 +154,7 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
         BenchCommand::Synth(a) => bench_synth(a),
         BenchCommand::Model(a) => crate::bench_model::run(a),
         BenchCommand::Ort(a) => crate::bench_ort::run(a),
+        BenchCommand::Train(a) => crate::bench_train::run(a),
     }
 }
 

@@ -133,7 +133,19 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
     });
     if let Some(py) = &a.torch_python {
         let dir = export_dir.as_deref().unwrap_or(Path::new("."));
-        let torch = run_torch(a, py, dir, threads)?;
+        let torch = run_reference(
+            py,
+            &a.torch_script,
+            "bench",
+            dir,
+            threads,
+            &[
+                "--runs".into(),
+                a.runs.to_string(),
+                "--warmup".into(),
+                a.warmup.to_string(),
+            ],
+        )?;
         let t_med = torch["median_ms"].as_f64().unwrap_or(f64::NAN);
         crate::outln!(
             "pytorch: median {t_med:.1} ms over {} runs (min {:.1} ms; torch {}, {} threads)",
@@ -147,19 +159,13 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         report["ratio"] = json!(median / t_med);
     }
     if let Some(out) = &a.json {
-        if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent)
-                .with_context(|| format!("{}: cannot create", parent.display()))?;
-        }
-        let text = serde_json::to_string_pretty(&report)?;
-        scene::write_bytes_atomic(out, text.as_bytes())
-            .with_context(|| format!("writing {}", out.display()))?;
+        write_report(out, &report)?;
     }
     Ok(())
 }
 
 /// `RAYON_NUM_THREADS` when it is a positive number.
-fn rayon_threads() -> Option<usize> {
+pub(crate) fn rayon_threads() -> Option<usize> {
     std::env::var(RAYON_THREADS)
         .ok()
         .and_then(|v| v.trim().parse().ok())
@@ -168,7 +174,7 @@ fn rayon_threads() -> Option<usize> {
 
 /// Runs this same command again with `RAYON_NUM_THREADS=threads` (burn's pool reads it
 /// once, at its first use).
-fn rerun_with_threads(threads: usize) -> Result<()> {
+pub(crate) fn rerun_with_threads(threads: usize) -> Result<()> {
     let exe = std::env::current_exe().context("locating the bevgraph binary")?;
     let status = Command::new(&exe)
         .args(std::env::args_os().skip(1))
@@ -198,22 +204,29 @@ fn bench_input(cfg: &StsuConfig, batch: usize, device: &Device) -> StsuInput {
     StsuInput::new(images, &cams)
 }
 
-/// Times the reference on the exported directory; returns its JSON report.
-fn run_torch(a: &BenchModelArgs, python: &Path, dir: &Path, threads: usize) -> Result<Value> {
-    if !a.torch_script.is_file() {
+/// Runs `python script command dir [args] --threads N --json dir/pytorch.json` (the PyTorch
+/// reference, bench/stsu_torch.py) and returns the JSON report it wrote.
+pub(crate) fn run_reference(
+    python: &Path,
+    script: &Path,
+    command: &str,
+    dir: &Path,
+    threads: usize,
+    args: &[String],
+) -> Result<Value> {
+    if !script.is_file() {
         bail!(
             "{}: the PyTorch reference script is missing (run from the repository root, or give --torch-script)",
-            a.torch_script.display()
+            script.display()
         );
     }
     let json_path = dir.join("pytorch.json");
     let out = Command::new(python)
-        .arg(&a.torch_script)
-        .arg("bench")
+        .arg(script)
+        .arg(command)
         .arg(dir)
         .args(["--threads", &threads.to_string()])
-        .args(["--runs", &a.runs.to_string()])
-        .args(["--warmup", &a.warmup.to_string()])
+        .args(args)
         .arg("--json")
         .arg(&json_path)
         .env("OMP_NUM_THREADS", threads.to_string())
@@ -232,13 +245,24 @@ fn run_torch(a: &BenchModelArgs, python: &Path, dir: &Path, threads: usize) -> R
     serde_json::from_str(&text).with_context(|| format!("{}: not JSON", json_path.display()))
 }
 
+/// Writes a benchmark's JSON report to `out` (atomically, creating its directory).
+pub(crate) fn write_report(out: &Path, report: &Value) -> Result<()> {
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("{}: cannot create", parent.display()))?;
+    }
+    let text = serde_json::to_string_pretty(report)?;
+    scene::write_bytes_atomic(out, text.as_bytes())
+        .with_context(|| format!("writing {}", out.display()))
+}
+
 fn file_name(s: &str) -> String {
     Path::new(s)
         .file_name()
         .map_or_else(|| s.to_owned(), |n| n.to_string_lossy().into_owned())
 }
 
-fn median_of(v: &[f64]) -> f64 {
+pub(crate) fn median_of(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
     match s.len() {
@@ -248,6 +272,6 @@ fn median_of(v: &[f64]) -> f64 {
     }
 }
 
-fn min(v: &[f64]) -> f64 {
+pub(crate) fn min(v: &[f64]) -> f64 {
     v.iter().copied().fold(f64::INFINITY, f64::min)
 }

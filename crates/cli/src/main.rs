@@ -7,6 +7,7 @@
 mod bench;
 mod bench_model;
 mod bench_ort;
+mod bench_train;
 mod demo_cmd;
 mod eval_cmd;
 mod export_cmd;

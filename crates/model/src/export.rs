@@ -156,6 +156,43 @@ pub struct ParityTensors {
     pub aux: Vec<AuxTensors>,
 }
 
+/// An input batch alone, with the names of [`ParityTensors`]'s inputs (the training
+/// benchmark writes one per step).
+#[derive(Module, Debug)]
+pub struct InputTensors {
+    /// `[B, 3, H, W]`, RGB in `[0, 1]`.
+    pub images: Param<Tensor<4>>,
+    /// `[B, 4]`: `fx, fy, cx, cy` at the images' size.
+    pub intrinsics: Param<Tensor<2>>,
+    /// `[B]`, metres.
+    pub camera_height: Param<Tensor<1>>,
+    /// `[B]`: 1.0 for left-hand traffic, 0.0 for right-hand.
+    pub left_hand_traffic: Param<Tensor<1>>,
+}
+
+impl InputTensors {
+    /// The tensors of `input`.
+    pub fn new(input: &StsuInput) -> Self {
+        InputTensors {
+            images: param(&input.images),
+            intrinsics: param(&input.intrinsics),
+            camera_height: param(&input.camera_height),
+            left_hand_traffic: param(&input.left_hand_traffic.clone().float()),
+        }
+    }
+
+    /// The tensors as safetensors bytes.
+    ///
+    /// # Errors
+    /// [`ExportError::Safetensors`] when burn-store fails.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, ExportError> {
+        let mut store = SafetensorsStore::from_bytes(None);
+        self.save_into(&mut store)
+            .and_then(|()| store.get_bytes())
+            .map_err(|e| ExportError::Safetensors(e.to_string()))
+    }
+}
+
 fn param<const D: usize>(t: &Tensor<D>) -> Param<Tensor<D>> {
     Param::from_tensor(t.clone())
 }

@@ -17,6 +17,7 @@
 
 use std::path::{Path, PathBuf};
 
+use burn::module::Module;
 use burn::optim::ModuleOptimizer;
 use model::{Stsu, StsuConfig};
 use serde::{Deserialize, Serialize};
@@ -220,6 +221,11 @@ impl RunDir {
         if tmp.exists() {
             std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
         }
+        // burn keeps a batch norm's latest running-statistics update pending per thread
+        // until the next read, and a record reads the value without merging it: `valid()`
+        // merges it, so the checkpoint holds the statistics of this step, not the one before
+        // (without this a resumed run drifted from an uninterrupted one).
+        let _ = model.valid();
         model::checkpoint::save(&tmp, model, config)?;
         if let Some(optim) = optimizer {
             let p = tmp.join(OPTIMIZER_FILE);

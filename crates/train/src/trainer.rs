@@ -26,7 +26,7 @@ use serde::Serialize;
 
 use crate::config::{OptimizerConfig, TrainConfig};
 use crate::criterion::{LossValues, SetCriterion};
-use crate::loader::{Loader, LoaderError, LoaderSettings, prepare_sample};
+use crate::loader::{HostBatch, Loader, LoaderError, LoaderSettings, prepare_sample};
 use crate::matcher::HungarianMatcher;
 use crate::run::{BEST, LAST, RunDir, RunError, TrainState};
 
@@ -289,20 +289,17 @@ impl ValSet {
     }
 }
 
-/// Trains `cfg` on the dataset in `data_dir` into `opts.run_dir` (see the module doc).
-/// With `opts.resume` the run continues from `RUN/last` (its optimizer state, step and
-/// best score); `cfg` should then be the run's own `train.json` (the caller may change the
-/// number of steps).
+/// The train split of `ds` (opened from `data_dir`) and the loader settings of `cfg`, once
+/// the dataset is checked to fit the model: the same classes, the same number of control
+/// points, a non-empty train split.
 ///
 /// # Errors
-/// [`TrainError`]: the dataset, the weights, a sample, the run directory, the NaN guard.
-pub fn train(
+/// [`TrainError::Mismatch`] naming `data_dir`.
+pub fn train_split(
     cfg: &TrainConfig,
+    ds: &Dataset,
     data_dir: &Path,
-    opts: &TrainOptions,
-    observer: &mut dyn Observer,
-) -> Result<TrainSummary, TrainError> {
-    let ds = Arc::new(Dataset::open(data_dir)?);
+) -> Result<(Vec<usize>, LoaderSettings), TrainError> {
     let mismatch = |message: String| TrainError::Mismatch {
         path: data_dir.to_path_buf(),
         message,
@@ -331,6 +328,34 @@ pub fn train(
     if train_idx.is_empty() {
         return Err(mismatch("no samples in the train split".into()));
     }
+    let settings = LoaderSettings {
+        input_size: cfg.model.input_size,
+        batch_size: cfg.batch_size,
+        seed: cfg.seed,
+        threads: cfg.loader.threads,
+        prefetch: cfg.loader.prefetch,
+        augment: cfg.augment.clone(),
+        classes,
+        num_control,
+    };
+    Ok((train_idx, settings))
+}
+
+/// Trains `cfg` on the dataset in `data_dir` into `opts.run_dir` (see the module doc).
+/// With `opts.resume` the run continues from `RUN/last` (its optimizer state, step and
+/// best score); `cfg` should then be the run's own `train.json` (the caller may change the
+/// number of steps).
+///
+/// # Errors
+/// [`TrainError`]: the dataset, the weights, a sample, the run directory, the NaN guard.
+pub fn train(
+    cfg: &TrainConfig,
+    data_dir: &Path,
+    opts: &TrainOptions,
+    observer: &mut dyn Observer,
+) -> Result<TrainSummary, TrainError> {
+    let ds = Arc::new(Dataset::open(data_dir)?);
+    let (train_idx, settings) = train_split(cfg, &ds, data_dir)?;
     let total = cfg.duration.steps(train_idx.len(), cfg.batch_size);
 
     let mut run = RunDir::open(&opts.run_dir, opts.resume)?;
@@ -361,24 +386,10 @@ pub fn train(
     };
     run.save_config(&cfg.to_json())?;
 
-    let criterion = SetCriterion::new(
-        HungarianMatcher::new(cfg.matcher.clone()),
-        cfg.loss.clone(),
-        cfg.model.aux_loss,
-    );
+    let stepper = Stepper::new(cfg, ad.clone(), total);
     // Validation runs every `eval_every` steps and at the end, when there is a val split.
     let val =
         Some(ValSet::load(&ds, cfg.eval_limit, cfg.model.input_size)?).filter(|v| !v.gt.is_empty());
-    let settings = LoaderSettings {
-        input_size: cfg.model.input_size,
-        batch_size: cfg.batch_size,
-        seed: cfg.seed,
-        threads: cfg.loader.threads,
-        prefetch: cfg.loader.prefetch,
-        augment: cfg.augment.clone(),
-        classes,
-        num_control,
-    };
     let first = state.step;
     observer.start(first, total);
     let mut loader = Loader::start(ds.clone(), Arc::new(train_idx), settings, first, total);
@@ -394,26 +405,14 @@ pub fn train(
             None => break,
         };
         let wait_s = t0.elapsed().as_secs_f64();
-        ad.seed(step_seed(cfg.seed, step));
-        let output = model.forward(batch.to_input(&ad));
-        let (terms, _) = criterion.forward(&output, &batch.targets);
-        let values = terms.values();
-        guard(step, &values)?;
-        let grads = GradientsParams::from_grads(terms.total.backward(), &model);
-        let (grads, grad_norm) = clip_global_norm(&model, grads, cfg.optimizer.clip_norm);
-        if !grad_norm.is_finite() {
-            return Err(TrainError::NonFinite {
-                step,
-                term: "gradient norm".into(),
-                value: grad_norm,
-            });
-        }
-        let factor = cfg.schedule.factor(step, total);
-        let (lr, backbone_lr) = (
-            cfg.optimizer.lr * factor,
-            cfg.optimizer.backbone_lr * factor,
-        );
-        model = optim.step(learning_rates(lr, backbone_lr), model, grads);
+        let (next, done_step) = stepper.step(model, &mut optim, &batch, step)?;
+        model = next;
+        let StepOutcome {
+            loss: values,
+            grad_norm,
+            lr,
+            backbone_lr,
+        } = done_step;
         state.step += 1;
         state.samples_seen += batch.len() as u64;
         trained += 1;
@@ -468,6 +467,96 @@ pub fn train(
         best: state.best,
         samples_per_s: (trained * cfg.batch_size as u64) as f64 / secs.max(1e-9),
     })
+}
+
+/// What one optimisation step reports.
+#[derive(Clone, Copy, Debug)]
+pub struct StepOutcome {
+    /// The loss terms (before the update).
+    pub loss: LossValues,
+    /// The global gradient norm before clipping.
+    pub grad_norm: f64,
+    /// The learning rate of the transformer and heads.
+    pub lr: f64,
+    /// The learning rate of the backbone.
+    pub backbone_lr: f64,
+}
+
+/// The optimisation step of a run (SPEC §7), shared by [`train`] and `bevgraph bench
+/// train` (which times it against the PyTorch reference).
+pub struct Stepper<'a> {
+    cfg: &'a TrainConfig,
+    criterion: SetCriterion,
+    device: Device,
+    total: u64,
+}
+
+impl<'a> Stepper<'a> {
+    /// The step of `cfg` for a run of `total` steps (the schedule's length) on the autodiff
+    /// `device` that the model lives on.
+    pub fn new(cfg: &'a TrainConfig, device: Device, total: u64) -> Self {
+        let criterion = SetCriterion::new(
+            HungarianMatcher::new(cfg.matcher.clone()),
+            cfg.loss.clone(),
+            cfg.model.aux_loss,
+        );
+        Stepper {
+            cfg,
+            criterion,
+            device,
+            total,
+        }
+    }
+
+    /// The scheduled learning rates of `step`: the transformer and heads', the backbone's.
+    pub fn learning_rates(&self, step: u64) -> (f64, f64) {
+        let factor = self.cfg.schedule.factor(step, self.total);
+        (
+            self.cfg.optimizer.lr * factor,
+            self.cfg.optimizer.backbone_lr * factor,
+        )
+    }
+
+    /// Step `step` on `batch`: the dropout seed of the step, forward, matching and loss,
+    /// the NaN guard, backward, global-norm clipping, the scheduled learning rates and the
+    /// AdamW update. Returns the updated model.
+    ///
+    /// # Errors
+    /// [`TrainError::NonFinite`] for a non-finite loss term or gradient norm.
+    pub fn step(
+        &self,
+        model: Stsu,
+        optim: &mut ModuleOptimizer,
+        batch: &HostBatch,
+        step: u64,
+    ) -> Result<(Stsu, StepOutcome), TrainError> {
+        let cfg = self.cfg;
+        self.device.seed(step_seed(cfg.seed, step));
+        let output = model.forward(batch.to_input(&self.device));
+        let (terms, _) = self.criterion.forward(&output, &batch.targets);
+        let loss = terms.values();
+        guard(step, &loss)?;
+        let grads = GradientsParams::from_grads(terms.total.backward(), &model);
+        let (grads, grad_norm) = clip_global_norm(&model, grads, cfg.optimizer.clip_norm);
+        if !grad_norm.is_finite() {
+            return Err(TrainError::NonFinite {
+                step,
+                term: "gradient norm".into(),
+                value: grad_norm,
+            });
+        }
+        let (lr, backbone_lr) = self.learning_rates(step);
+        let model = optim.step(learning_rates(lr, backbone_lr), model, grads);
+        Ok((
+            model,
+            StepOutcome {
+                loss,
+                grad_norm,
+                lr,
+                backbone_lr,
+            },
+        ))
+    }
 }
 
 /// The NaN guard: the first non-finite loss term.

@@ -188,13 +188,14 @@ fn trains_logs_checkpoints_and_resumes() {
     let noise = max_diff(&full_w, &weights(&again.join("last")));
     let resume_diff = max_diff(&full_w, &weights(&part.join("last")));
     eprintln!("max |w| difference: two fresh runs {noise}, fresh vs resumed {resume_diff}");
-    // flex is deterministic here: two fresh runs agree bit for bit.
+    // flex is deterministic here: two fresh runs agree bit for bit, and so does a run
+    // interrupted and resumed (weights, optimizer state, batch-norm statistics, data order
+    // and dropout masks all continue exactly).
     assert_eq!(noise, 0.0, "two fresh runs differ");
-    // KNOWN ISSUE (not asserted): the resumed run is not yet bit-exact (measured max
-    // difference 0.079). Suspected cause: burn's RunningState::visit saves the batch-norm
-    // running statistics without merging the pending per-thread update, so `last` holds
-    // statistics one update stale.
-    assert!(resume_diff.is_finite());
+    assert_eq!(
+        resume_diff, 0.0,
+        "the resumed run differs from the uninterrupted one"
+    );
 
     // A fresh run into a used directory is refused.
     let e = train(&cfg, &data.dir, &opts(&full, false), &mut Silent).expect_err("exists");
