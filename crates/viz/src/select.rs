@@ -21,6 +21,12 @@ pub struct Selection {
     /// Merge the junctions of the shown edges before drawing ([`scene::merge_junctions`]:
     /// end and start points meeting at a junction move to their mean). Display only.
     pub merge_junctions: bool,
+    /// With [`Selection::merge_junctions`], an edge joins a junction only when lane `i`'s
+    /// end and lane `j`'s start are at most this far apart (metres); a farther edge is
+    /// drawn as a connector instead. Without it, a weak model's spurious edges chain every
+    /// lane into one star-shaped junction and hide the curves. `None`: no limit (the
+    /// supplementary's rule as written).
+    pub merge_max_gap: Option<f64>,
 }
 
 impl Default for Selection {
@@ -30,6 +36,7 @@ impl Default for Selection {
             object_score_at_least: None,
             edge_above: 0.5,
             merge_junctions: false,
+            merge_max_gap: None,
         }
     }
 }
@@ -37,16 +44,21 @@ impl Default for Selection {
 impl Selection {
     /// For predictions: lanes with score > 0.3, objects with score >= 0.3 (protocol
     /// stsu-v1's defaults), edges with association > 0.5, junctions merged (the paper's
-    /// supplementary).
+    /// supplementary) where an edge's end and start are within [`PREDICTION_MERGE_GAP`].
     pub fn predictions() -> Self {
         Selection {
             lane_score_above: Some(0.3),
             object_score_at_least: Some(0.3),
             edge_above: 0.5,
             merge_junctions: true,
+            merge_max_gap: Some(PREDICTION_MERGE_GAP),
         }
     }
 }
+
+/// The largest end-to-start gap (metres) that [`Selection::predictions`] merges into a
+/// junction: a lane width and a bit.
+pub const PREDICTION_MERGE_GAP: f64 = 4.0;
 
 /// A lane ready to draw.
 #[derive(Clone, Debug)]
@@ -75,6 +87,28 @@ pub(crate) struct Selected<'a> {
 
 fn keep_score(score: Option<f64>, keep: impl Fn(f64) -> bool) -> bool {
     score.is_none_or(keep)
+}
+
+/// `graph` with the association of every pair whose end-to-start gap exceeds `gap`
+/// metres set to 0 (so that it joins no junction).
+fn within_gap(graph: &LaneGraph, gap: f64) -> LaneGraph {
+    let m = graph.len();
+    let mut association = graph.association_or_edges();
+    for (i, a) in graph.lanes.iter().enumerate() {
+        for (j, b) in graph.lanes.iter().enumerate() {
+            let (Some(end), Some(start)) = (a.points.last(), b.points.first()) else {
+                continue;
+            };
+            if (end[0] - start[0]).hypot(end[1] - start[1]) > gap {
+                association[i * m + j] = 0.0;
+            }
+        }
+    }
+    LaneGraph {
+        lanes: graph.lanes.clone(),
+        edges: Vec::new(),
+        association: Some(association),
+    }
 }
 
 pub(crate) fn select<'a>(scene: &'a Scene, sel: &Selection) -> Selected<'a> {
@@ -112,7 +146,10 @@ pub(crate) fn select<'a>(scene: &'a Scene, sel: &Selection) -> Selected<'a> {
         })
         .collect();
     let placed: Vec<Centerline> = if sel.merge_junctions {
-        merge_junctions(&sub, sel.edge_above)
+        match sel.merge_max_gap {
+            Some(gap) => merge_junctions(&within_gap(&sub, gap), sel.edge_above),
+            None => merge_junctions(&sub, sel.edge_above),
+        }
     } else {
         sub.lanes.clone()
     };

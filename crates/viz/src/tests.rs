@@ -197,6 +197,49 @@ fn merged_junction_and_connectors() {
 }
 
 #[test]
+fn far_apart_edges_are_not_merged_into_one_junction() {
+    let roi = Roi::default();
+    let mut s = Scene::new("p");
+    // Three lanes from the ego and one far ahead, all "connected" by a weak model: merged
+    // without a limit, every end would move to one point.
+    for x in [-4.0, 0.0, 4.0] {
+        s.lanes.lanes.push(lane(&[[x, 5.0], [x, 20.0]], Some(1.0)));
+    }
+    s.lanes
+        .lanes
+        .push(lane(&[[0.0, 21.0], [0.0, 40.0]], Some(1.0)));
+    let mut assoc = vec![0.0; 16];
+    for i in 0..3 {
+        assoc[i * 4 + 3] = 0.9;
+    }
+    s.lanes.association = Some(assoc);
+    let style = BevStyle {
+        grid_metres: None,
+        ..BevStyle::predictions()
+    };
+    let frame = BevFrame::new(&roi, &style);
+    let img = draw_bev(&s, &roi, &style);
+    // Only lane 1 (end (0, 20), 1 m from lane 3's start) merges: the junction is at their
+    // mean (0, 20.5); lanes 0 and 2 (4.1 m away) keep their ends at (-4, 20) and (4, 20).
+    assert_eq!(rgb(&img, frame.to_pixel([0.0, 20.5])), palette::START);
+    for x in [-4.0, 4.0] {
+        let end = rgb(&img, frame.to_pixel([x, 20.0]));
+        assert!(end[0] > 200 && end[1] < 90, "end dot at ({x}, 20): {end:?}");
+    }
+    // Without the limit all four points meet at their mean.
+    let unlimited = BevStyle {
+        selection: Selection {
+            merge_max_gap: None,
+            ..Selection::predictions()
+        },
+        ..style
+    };
+    let img = draw_bev(&s, &roi, &unlimited);
+    let mean_z = (20.0 * 3.0 + 21.0) / 4.0;
+    assert_eq!(rgb(&img, frame.to_pixel([0.0, mean_z])), palette::START);
+}
+
+#[test]
 fn projected_lane_lands_where_the_camera_projects() {
     let cam = camera();
     let h = 1.6;
