@@ -20,6 +20,8 @@
 //! - [`Stsu`], [`StsuConfig`] (presets `tiny`, `small`, `large`), [`StsuInput`],
 //!   the typed outputs [`LaneOutput`], [`ObjectOutput`], [`StsuOutput`];
 //! - [`PostProcess`]: outputs to scenes, with [`BoxParams`] the box convention.
+//! - [`refine`]: the optional refinement net (box renderer, BEV warp, decoder to a
+//!   semantic BEV map), trained separately on [`Stsu::forward_with_features`]'s maps.
 //!
 //! This crate holds burn modules, the post-processing, and the two readers of weights:
 //! [`checkpoint`] (our checkpoints: weights + resolved config, written atomically) and
@@ -62,6 +64,7 @@ mod params;
 pub mod position;
 mod postprocess;
 pub mod pretrained;
+pub mod refine;
 mod stsu;
 pub mod transformer;
 
@@ -71,4 +74,4 @@ pub use input::{SampleCamera, StsuInput};
 pub use output::{LaneOutput, ObjectOutput, StsuOutput};
 pub use params::num_trainable_params;
 pub use postprocess::{MIN_BOX_SIDE, PostProcess, PostProcessConfig};
-pub use stsu::{Stage, Stsu};
+pub use stsu::{FeatureMaps, Stage, Stsu};

@@ -68,6 +68,15 @@ impl fmt::Display for Stage {
     }
 }
 
+/// The image feature maps of one [`Stsu::forward_with_features`] pass.
+#[derive(Clone, Debug)]
+pub struct FeatureMaps {
+    /// The DeepLab head's output at stride 16 (before `input_proj`).
+    pub head: Tensor<4>,
+    /// The backbone's stride-4 map.
+    pub low_level: Tensor<4>,
+}
+
 /// The network of the paper: one image to centerline and object proposals.
 ///
 /// `images -> normalise -> backbone -> DeepLab head (stride 16) -> input_proj (1x1 to
@@ -124,6 +133,16 @@ impl Stsu {
     ///   earlier decoder layer. The transformer sees `ceil(H / 16) x ceil(W / 16)` tokens
     ///   (28 x 50 for 448 x 800).
     pub fn forward(&self, input: StsuInput) -> StsuOutput {
+        self.run(input, &mut |_| {}).0
+    }
+
+    /// [`Stsu::forward`] that also returns the feature maps the refinement net reads
+    /// ([`crate::refine`]).
+    ///
+    /// # Shapes
+    /// - as [`Stsu::forward`]; [`FeatureMaps::head`]: `[B, aspp channels, H / 16, W / 16]`,
+    ///   [`FeatureMaps::low_level`]: `[B, low-level channels, H / 4, W / 4]`
+    pub fn forward_with_features(&self, input: StsuInput) -> (StsuOutput, FeatureMaps) {
         self.run(input, &mut |_| {})
     }
 
@@ -133,7 +152,7 @@ impl Stsu {
     pub fn forward_profiled(&self, input: StsuInput) -> (StsuOutput, Vec<(Stage, Duration)>) {
         let mut times = Vec::with_capacity(Stage::ALL.len());
         let mut last = Instant::now();
-        let out = self.run(input, &mut |stage| {
+        let (out, _) = self.run(input, &mut |stage| {
             let now = Instant::now();
             times.push((stage, now - last));
             last = now;
@@ -142,13 +161,18 @@ impl Stsu {
     }
 
     /// The forward pass; `done` is called at the end of every stage.
-    fn run(&self, input: StsuInput, done: &mut dyn FnMut(Stage)) -> StsuOutput {
+    fn run(&self, input: StsuInput, done: &mut dyn FnMut(Stage)) -> (StsuOutput, FeatureMaps) {
         let [b, _, h, w] = input.images.dims();
         let x = self.normalize(input.images);
         done(Stage::Normalize);
         let features = self.backbone.forward(x);
         done(Stage::Backbone);
-        let src = self.input_proj.forward(self.head.forward(features.out));
+        let head = self.head.forward(features.out);
+        let maps = FeatureMaps {
+            head: head.clone(),
+            low_level: features.low_level,
+        };
+        let src = self.input_proj.forward(head);
         done(Stage::Head);
         let [_, d, hf, wf] = src.dims();
         let pos = self
@@ -178,11 +202,12 @@ impl Stsu {
         };
         let (lanes, objects) = last.unwrap_or_else(|| unreachable!("the decoder has a layer"));
         done(Stage::Heads);
-        StsuOutput {
+        let out = StsuOutput {
             lanes,
             objects,
             aux,
-        }
+        };
+        (out, maps)
     }
 
     /// The network with every batch norm of the backbone and the head folded into the
