@@ -17,6 +17,7 @@ Examples:
   bevgraph demo
   bevgraph demo --out /tmp/demo --samples 20
   bevgraph demo --checkpoint runs/small/best
+  bevgraph demo --train          # trains the demo model afresh first (about 30 min on 2 cores)
 
 Writes into --out: data-seed<S>-n<N>/ (the synthetic validation set; reused when it is
 already there, since the same seed gives the same bytes), pred.jsonl, metrics-stsu-v1.json,
@@ -29,6 +30,18 @@ pub const DEMO_SEED: u64 = 1001;
 
 /// The shipped demo model, relative to the repository root.
 pub const DEMO_MODEL: &str = "models/demo";
+
+/// The demo model's training config, relative to the repository root.
+pub const TRAIN_CONFIG: &str = "configs/train/synth-small.toml";
+/// The demo model's training set: `bevgraph synth --samples 4000 --seed 7 --size 400x224
+/// --split val=0.075` (3,700 train and 300 validation samples).
+pub const TRAIN_SEED: u64 = 7;
+/// Samples of the training set.
+pub const TRAIN_SAMPLES: u64 = 4000;
+/// Image size of the training set.
+pub const TRAIN_SIZE: &str = "400x224";
+/// Split of the training set.
+pub const TRAIN_SPLIT: &str = "val=0.075";
 
 /// Arguments of `bevgraph demo`.
 #[derive(Debug, Args)]
@@ -49,8 +62,9 @@ pub struct DemoArgs {
     /// Samples drawn in the report (the best half and the worst half by M-F).
     #[arg(long, value_name = "N", default_value_t = crate::report::DEFAULT_REPORT_SAMPLES)]
     pub report_samples: usize,
-    /// Train the demo model afresh first (`bevgraph train --config
-    /// configs/train/synth-small.toml`) instead of using --checkpoint.
+    /// Train the demo model afresh first (its training set into OUT/train-data-seed7-n4000,
+    /// `bevgraph train --config configs/train/synth-small.toml` into OUT/train-run, resumed
+    /// when interrupted) and show that one instead of the shipped model.
     #[arg(long, conflicts_with = "checkpoint")]
     pub train: bool,
     /// Worker threads (0: all cores).
@@ -78,33 +92,113 @@ fn path_arg(p: &Path) -> String {
 /// The shipped demo model: `models/demo` under the working directory, else in the source
 /// tree the binary was built from.
 fn default_checkpoint() -> Option<PathBuf> {
-    let here = PathBuf::from(DEMO_MODEL);
+    in_repository(DEMO_MODEL, Some(model::checkpoint::CONFIG_FILE))
+}
+
+/// Synthesises the dataset of `synth_argv` into `dir` unless it is already there (the same
+/// seed gives the same bytes); returns whether it was reused.
+fn ensure_dataset(dir: &Path, seed: u64, samples: u64, synth_argv: &[String]) -> Result<bool> {
+    match data::dataset::Dataset::open(dir) {
+        Ok(ds) if ds.meta.seed == Some(seed) && ds.samples.len() as u64 == samples => Ok(true),
+        Ok(_) => bail!(
+            "{}: holds another dataset than seed {seed} with {samples} samples; remove it or choose another --out",
+            dir.display()
+        ),
+        Err(_) if dir.exists() => bail!(
+            "{}: exists but is not a complete dataset (an interrupted demo?); remove it and run again",
+            dir.display()
+        ),
+        Err(_) => {
+            let args: crate::synth_cmd::SynthArgs = parse("synth", synth_argv)?;
+            crate::synth_cmd::run(&args)?;
+            Ok(false)
+        }
+    }
+}
+
+/// `rel` (a path of the repository) under the working directory, else in the source tree
+/// the binary was built from.
+fn in_repository(rel: &str, marker: Option<&str>) -> Option<PathBuf> {
+    let here = PathBuf::from(rel);
     let built = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../..")
-        .join(DEMO_MODEL);
-    [here, built]
-        .into_iter()
-        .find(|p| p.join(model::checkpoint::CONFIG_FILE).is_file())
+        .join(rel);
+    [here, built].into_iter().find(|p| match marker {
+        Some(m) => p.join(m).is_file(),
+        None => p.is_file(),
+    })
+}
+
+/// `--train`: synthesises the demo model's training set and trains it with its committed
+/// config (resuming an interrupted run in the same --out); returns the `best` checkpoint.
+fn train_demo_model(a: &DemoArgs) -> Result<PathBuf> {
+    let t0 = Instant::now();
+    let config = in_repository(TRAIN_CONFIG, None).with_context(|| {
+        format!("{TRAIN_CONFIG}: the demo model's training config is missing (run from the repository root)")
+    })?;
+    let data = a
+        .out
+        .join(format!("train-data-seed{TRAIN_SEED}-n{TRAIN_SAMPLES}"));
+    let synth_argv: Vec<String> = [
+        "--out",
+        &path_arg(&data),
+        "--samples",
+        &TRAIN_SAMPLES.to_string(),
+        "--seed",
+        &TRAIN_SEED.to_string(),
+        "--size",
+        TRAIN_SIZE,
+        "--split",
+        TRAIN_SPLIT,
+        "--threads",
+        &a.threads.to_string(),
+    ]
+    .map(str::to_owned)
+    .to_vec();
+    if ensure_dataset(&data, TRAIN_SEED, TRAIN_SAMPLES, &synth_argv)? {
+        crate::outln!("reusing the training set {}", data.display());
+    }
+    let run = a.out.join("train-run");
+    let mut train_argv = vec![
+        "--data".to_owned(),
+        path_arg(&data),
+        "--out".to_owned(),
+        path_arg(&run),
+    ];
+    if run.join("last").is_dir() {
+        crate::outln!("resuming the training run {}", run.display());
+        train_argv.push("--resume".into());
+    } else {
+        train_argv.extend(["--config".to_owned(), path_arg(&config)]);
+    }
+    if a.threads > 0 {
+        train_argv.extend(["--threads".to_owned(), a.threads.to_string()]);
+    }
+    let args: crate::train_cmd::TrainArgs = parse("train", &train_argv)?;
+    crate::train_cmd::run(&args)?;
+    crate::outln!(
+        "trained the demo model in {:.1} min (bevgraph synth {} && bevgraph train {})",
+        t0.elapsed().as_secs_f64() / 60.0,
+        synth_argv.join(" "),
+        train_argv.join(" ")
+    );
+    Ok(run.join("best"))
 }
 
 /// Runs the demo.
 pub fn run(a: &DemoArgs) -> Result<()> {
     let t_all = Instant::now();
-    if a.train {
-        bail!(
-            "--train: `bevgraph train` with configs/train/synth-small.toml is not wired into the demo yet; train with `bevgraph train` and pass the run's checkpoint as --checkpoint RUN/best"
-        );
-    }
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create the output directory", a.out.display()))?;
     let checkpoint = match &a.checkpoint {
         Some(c) => c.clone(),
+        None if a.train => train_demo_model(a)?,
         None => default_checkpoint().with_context(|| {
             format!(
-                "the demo model ({DEMO_MODEL}/ in the repository: config.json + model.bpk) is not there yet; pass a checkpoint with --checkpoint DIR (e.g. a run of `bevgraph train --config configs/train/synth-small.toml`: RUN/best)"
+                "the demo model ({DEMO_MODEL}/ in the repository: config.json + model.bpk) is not there; pass a checkpoint with --checkpoint DIR, or train it with --train"
             )
         })?,
     };
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("{}: cannot create the output directory", a.out.display()))?;
     let threads = a.threads.to_string();
 
     // 1. The validation set (reused when this seed and size are already there).
@@ -122,24 +216,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         "--threads".into(),
         threads.clone(),
     ];
-    let reused = match data::dataset::Dataset::open(&data) {
-        Ok(ds) if ds.meta.seed == Some(a.seed) && ds.samples.len() as u64 == a.samples => true,
-        Ok(_) => bail!(
-            "{}: holds another dataset than seed {} with {} samples; remove it or choose another --out",
-            data.display(),
-            a.seed,
-            a.samples
-        ),
-        Err(_) if data.exists() => bail!(
-            "{}: exists but is not a complete dataset (an interrupted demo?); remove it and run again",
-            data.display()
-        ),
-        Err(_) => {
-            let args: crate::synth_cmd::SynthArgs = parse("synth", &synth_argv)?;
-            crate::synth_cmd::run(&args)?;
-            false
-        }
-    };
+    let reused = ensure_dataset(&data, a.seed, a.samples, &synth_argv)?;
     if reused {
         crate::outln!("reusing the validation set {}", data.display());
     }

@@ -67,3 +67,35 @@ fn a_missing_checkpoint_is_named() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(stderr.contains(s(&missing)), "{stderr}");
 }
+
+/// The shipped demo model (models/demo) is what `bevgraph demo` uses without
+/// --checkpoint: it loads, predicts and scores clearly above an untrained network.
+#[test]
+fn the_shipped_demo_model_runs_and_has_learned() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("demo");
+    // From the repository root, as the README says (the default is models/demo there).
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_bevgraph"))
+        .current_dir(root)
+        .args(["demo", "--out", s(&out), "--samples", "6"])
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stdout}\n{stderr}");
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("metrics-stsu-v1.json")).expect("metrics"),
+    )
+    .expect("metrics JSON");
+    // An untrained network's queries sit on a few curves (detection about 0.2 in the
+    // training recipe's study, 0.65 after 100 steps here); the demo model finds about
+    // three quarters of the lanes (74% on 40 samples).
+    let detection = json["lanes"]["detection"].as_f64().expect("detection");
+    assert!(detection > 0.5, "detection {detection}\n{stdout}");
+    let html = std::fs::read_to_string(out.join("index.html")).expect("index.html");
+    assert!(
+        !html.contains("has no README.md"),
+        "the shipped model says how it was made"
+    );
+}
