@@ -7,6 +7,7 @@
 //! - [`SetCriterion`]: the loss terms ([`LossTerms`], weighted by [`LossWeights`]) of the
 //!   matched queries, with DETR's auxiliary decoder-layer losses; [`matched_control_error`]
 //!   for the log.
+//! - [`refine`]: the refine stage, the refinement net trained on the frozen network.
 //!
 //! Note on the agreed API: [`LossTerms`] and [`LossValues`] carry one more field,
 //! `aux_total` (the weighted sum of the auxiliary layers' terms); the seven named terms are
@@ -46,6 +47,7 @@ pub mod config;
 mod criterion;
 pub mod loader;
 mod matcher;
+pub mod refine;
 pub mod run;
 pub mod schedule;
 mod targets;
