@@ -129,16 +129,22 @@ fn in_repository(rel: &str, marker: Option<&str>) -> Option<PathBuf> {
     })
 }
 
-/// `--train`: synthesises the demo model's training set and trains it with its committed
-/// config (resuming an interrupted run in the same --out); returns the `best` checkpoint.
-fn train_demo_model(a: &DemoArgs) -> Result<PathBuf> {
-    let t0 = Instant::now();
-    let config = in_repository(TRAIN_CONFIG, None).with_context(|| {
-        format!("{TRAIN_CONFIG}: the demo model's training config is missing (run from the repository root)")
-    })?;
-    let data = a
-        .out
-        .join(format!("train-data-seed{TRAIN_SEED}-n{TRAIN_SAMPLES}"));
+/// Where `--train` keeps its training set and its run under `out`.
+fn training_dirs(out: &Path) -> (PathBuf, PathBuf) {
+    (
+        out.join(format!("train-data-seed{TRAIN_SEED}-n{TRAIN_SAMPLES}")),
+        out.join("train-run"),
+    )
+}
+
+/// The `synth` and `train` arguments of `--train` (train resumes the run when `resume`).
+fn training_argv(
+    out: &Path,
+    config: &Path,
+    threads: usize,
+    resume: bool,
+) -> (Vec<String>, Vec<String>) {
+    let (data, run) = training_dirs(out);
     let synth_argv: Vec<String> = [
         "--out",
         &path_arg(&data),
@@ -151,28 +157,42 @@ fn train_demo_model(a: &DemoArgs) -> Result<PathBuf> {
         "--split",
         TRAIN_SPLIT,
         "--threads",
-        &a.threads.to_string(),
+        &threads.to_string(),
     ]
     .map(str::to_owned)
     .to_vec();
-    if ensure_dataset(&data, TRAIN_SEED, TRAIN_SAMPLES, &synth_argv)? {
-        crate::outln!("reusing the training set {}", data.display());
-    }
-    let run = a.out.join("train-run");
     let mut train_argv = vec![
         "--data".to_owned(),
         path_arg(&data),
         "--out".to_owned(),
         path_arg(&run),
     ];
-    if run.join("last").is_dir() {
-        crate::outln!("resuming the training run {}", run.display());
+    if resume {
         train_argv.push("--resume".into());
     } else {
-        train_argv.extend(["--config".to_owned(), path_arg(&config)]);
+        train_argv.extend(["--config".to_owned(), path_arg(config)]);
     }
-    if a.threads > 0 {
-        train_argv.extend(["--threads".to_owned(), a.threads.to_string()]);
+    if threads > 0 {
+        train_argv.extend(["--threads".to_owned(), threads.to_string()]);
+    }
+    (synth_argv, train_argv)
+}
+
+/// `--train`: synthesises the demo model's training set and trains it with its committed
+/// config (resuming an interrupted run in the same --out); returns the `best` checkpoint.
+fn train_demo_model(a: &DemoArgs) -> Result<PathBuf> {
+    let t0 = Instant::now();
+    let config = in_repository(TRAIN_CONFIG, None).with_context(|| {
+        format!("{TRAIN_CONFIG}: the demo model's training config is missing (run from the repository root)")
+    })?;
+    let (data, run) = training_dirs(&a.out);
+    let resume = run.join("last").is_dir();
+    let (synth_argv, train_argv) = training_argv(&a.out, &config, a.threads, resume);
+    if ensure_dataset(&data, TRAIN_SEED, TRAIN_SAMPLES, &synth_argv)? {
+        crate::outln!("reusing the training set {}", data.display());
+    }
+    if resume {
+        crate::outln!("resuming the training run {}", run.display());
     }
     let args: crate::train_cmd::TrainArgs = parse("train", &train_argv)?;
     crate::train_cmd::run(&args)?;
@@ -369,5 +389,27 @@ mod tests {
             parse("synth", &["--samples".to_string(), "x".to_string()]);
         let msg = format!("{:#}", bad.expect_err("bad"));
         assert!(msg.starts_with("bevgraph synth --samples x"), "{msg}");
+    }
+
+    #[test]
+    fn the_training_commands_of_train_parse_and_match_the_config() {
+        let config = in_repository(TRAIN_CONFIG, None).expect("the committed config");
+        let cfg = train::config::TrainConfig::load(&config).expect("loads");
+        assert_eq!(
+            cfg.seed, TRAIN_SEED,
+            "the demo model's data and run share seed 7"
+        );
+        for resume in [false, true] {
+            let (synth, train) = training_argv(Path::new("/tmp/d"), &config, 2, resume);
+            let s: crate::synth_cmd::SynthArgs = parse("synth", &synth).expect("synth args");
+            assert_eq!(
+                (s.samples as u64, s.seed, s.size),
+                (TRAIN_SAMPLES, TRAIN_SEED, (400, 224))
+            );
+            let t: crate::train_cmd::TrainArgs = parse("train", &train).expect("train args");
+            assert_eq!(t.resume, resume);
+            assert_eq!(t.config.is_some(), !resume);
+            assert_eq!(t.out, Path::new("/tmp/d/train-run"));
+        }
     }
 }
