@@ -18,11 +18,14 @@ Examples:
   bevgraph train --data data/synth --out runs/small --resume            # after a stop or kill
   bevgraph train --data data/synth --out runs/small --resume --steps 3000   # train longer
   bevgraph predict --checkpoint runs/small/best --dataset data/synth --out pred.jsonl
+  bevgraph train --stage refine --config configs/refine/default.toml --data data/synth --out runs/small
 
 RUN/train.json is the resolved config, RUN/log.jsonl has one line per step (loss terms,
 learning rates, gradient norm, samples/s) and per validation (the stsu-v1 metrics),
 RUN/last is the latest checkpoint (with the optimizer state, for --resume) and RUN/best
 the one with the best validation M-F; both load in `bevgraph predict --checkpoint`.
+--stage refine then trains the refinement net on the frozen RUN/best (configs/refine/*.toml)
+into RUN/refine/ (train.json, log.jsonl, last/).
 A checkpoint is replaced as a whole: a run killed at any moment resumes from its last
 checkpoint. The pretrained MobileNetV2 weights are read from
 .cache/weights/mobilenet_v2-b0353104.pth (scripts/fetch-weights.sh; the directory can be
@@ -50,10 +53,61 @@ pub struct TrainArgs {
     /// Train for this many steps in total (overrides the config's steps / epochs).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: Option<u64>,
+    /// `main` trains the network; `refine` trains the refinement net on the frozen network
+    /// of the finished run in --out (--config is then a configs/refine/*.toml; it writes
+    /// RUN/refine/).
+    #[arg(long, value_enum, default_value = "main")]
+    pub stage: TrainStage,
+}
+
+/// What `bevgraph train` trains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum TrainStage {
+    /// The network of the paper.
+    Main,
+    /// The refinement net (`train::refine`), the network frozen.
+    Refine,
+}
+
+/// `--stage refine`: trains RUN/refine/ on the frozen RUN/<checkpoint>.
+fn run_refine(a: &TrainArgs) -> Result<()> {
+    anyhow::ensure!(!a.resume, "--resume is not supported with --stage refine");
+    let path = a.config.clone().context("--config is required")?;
+    let mut cfg = train::refine::RefineTrainConfig::load(&path)
+        .with_context(|| format!("reading the refine config {}", path.display()))?;
+    if let Some(n) = a.steps {
+        cfg.steps = n;
+    }
+    if let Some(t) = a.threads {
+        cfg.loader.threads = crate::resolve_threads(t);
+    }
+    let summary = train::refine::train_refine(&cfg, &path, &a.data, &a.out, &mut |r| {
+        if r.step.is_multiple_of(10) {
+            crate::outln!(
+                "refine step {} loss {:.4} |g| {:.3} ({:.2} s)",
+                r.step,
+                r.loss,
+                r.grad_norm,
+                r.step_s
+            );
+        }
+    })
+    .with_context(|| format!("training the refinement net of {}", a.out.display()))?;
+    crate::outln!(
+        "trained the refinement net for {} steps ({:.2} samples/s, last loss {:.4}) into {}",
+        summary.steps,
+        summary.samples_per_s,
+        summary.last_loss.unwrap_or(f64::NAN),
+        summary.checkpoint.display()
+    );
+    Ok(())
 }
 
 /// Runs the training.
 pub fn run(a: &TrainArgs) -> Result<()> {
+    if a.stage == TrainStage::Refine {
+        return run_refine(a);
+    }
     let config_path = if a.resume {
         if a.config.is_some() {
             eprintln!(

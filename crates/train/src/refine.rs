@@ -99,6 +99,15 @@ pub enum RefineError {
         /// What does not fit.
         message: String,
     },
+    /// The run already holds a refine stage.
+    #[error(
+        "{}: already holds a refine stage (train.json exists); move it away to train another (--resume is not supported for the refine stage)",
+        dir.display()
+    )]
+    Exists {
+        /// The refine directory.
+        dir: PathBuf,
+    },
     /// The NaN guard.
     #[error(
         "refine step {step}: the {term} is {value}; training stopped (lower optimizer.lr; the last refine checkpoint is intact)"
@@ -502,7 +511,11 @@ pub fn train_refine(
     refine_cfg.validate().map_err(|e| invalid(e.to_string()))?;
     let roi = refine_cfg.roi();
 
-    let mut run = RunDir::open(&run_dir.join(REFINE_DIR), false)?;
+    let refine_dir = run_dir.join(REFINE_DIR);
+    if refine_dir.join(crate::run::CONFIG_FILE).exists() {
+        return Err(RefineError::Exists { dir: refine_dir });
+    }
+    let mut run = RunDir::open(&refine_dir, false)?;
     run.save_config(&serde_json::to_string_pretty(cfg).unwrap_or_default())?;
     ad.seed(cfg.seed);
     let mut net = refine_cfg.init(&ad);

@@ -308,6 +308,6 @@ fn a_few_refine_steps_train_checkpoint_and_leave_the_main_run_alone() {
     // A second stage into the same run is refused, naming the directory.
     let err = train_refine(&cfg, Path::new(preset), &data, &run, &mut |_| {})
         .expect_err("refine run exists");
-    assert!(matches!(err, RefineError::Run(_)), "{err}");
+    assert!(matches!(err, RefineError::Exists { .. }), "{err}");
     assert!(err.to_string().contains(REFINE_DIR), "{err}");
 }
