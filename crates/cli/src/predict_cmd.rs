@@ -606,9 +606,7 @@ fn predict_batch(
     let mut cameras = Vec::with_capacity(jobs.len());
     let mut originals = Vec::with_capacity(jobs.len());
     for job in jobs.iter_mut() {
-        let img = image::open(&job.path)
-            .with_context(|| format!("{}: cannot read the image", job.path.display()))?
-            .to_rgb8();
+        let img = data::dataset::read_image(&job.path)?;
         let camera = camera_for(job, img.width(), img.height());
         job.camera = Some(camera);
         let resized = if img.dimensions() == (wu, hu) {

@@ -159,6 +159,7 @@ pub fn run(cmd: &PrepareCommand) -> Result<()> {
                 source.sample_keys().len(),
                 t0.elapsed().as_secs_f64()
             );
+            warn_map_issues(&source);
             prepare(&source, &a.common)
         }
         PrepareCommand::Av2(a) => {
@@ -173,6 +174,35 @@ pub fn run(cmd: &PrepareCommand) -> Result<()> {
                 )
             })?;
             prepare(&source, &a.common)
+        }
+    }
+}
+
+/// Says on stderr what loading the maps worked around (lanes without an arcline path are
+/// left out of the ground truth; unknown successors are ignored), naming the file.
+fn warn_map_issues(source: &NuScenesSource) {
+    let mut maps: Vec<_> = source.maps().values().collect();
+    maps.sort_by(|a, b| a.path.cmp(&b.path));
+    for m in maps {
+        let missing = &m.issues.lanes_without_path;
+        if let Some(first) = missing.first() {
+            let more = match missing.len() {
+                1 => String::new(),
+                n => format!(" and {} more", n - 1),
+            };
+            eprintln!(
+                "warning: {}: arcline_path_3: no entry for lane {first:?}{more}; such lanes have \
+                 no points and are left out of the ground truth",
+                m.path.display()
+            );
+        }
+        if m.issues.unknown_successors > 0 {
+            eprintln!(
+                "warning: {}: connectivity: {} outgoing tokens name no lane or lane connector of \
+                 the map; ignored",
+                m.path.display(),
+                m.issues.unknown_successors
+            );
         }
     }
 }

@@ -546,6 +546,62 @@ pub fn encode_mask_png(mask: &Mask) -> Result<Vec<u8>, String> {
     Ok(out.into_inner())
 }
 
+/// Decodes a camera image, JPEG or PNG (told apart by their content, not the file name),
+/// to 8-bit RGB: the one image path of `prepare`, `train` and `predict`.
+///
+/// A JPEG must end with its end-of-image marker (`FF D9`, trailing zero bytes allowed):
+/// the decoder fills the missing part of a cut file with grey instead of failing.
+///
+/// # Errors
+/// A message saying what the bytes are not: empty, neither JPEG nor PNG, cut short, or
+/// the decoder's error.
+pub fn decode_image(bytes: &[u8]) -> Result<image::RgbImage, String> {
+    Ok(decode_camera_image(bytes)?.to_rgb8())
+}
+
+/// [`decode_image`] without the conversion to RGB.
+pub(crate) fn decode_camera_image(bytes: &[u8]) -> Result<image::DynamicImage, String> {
+    if bytes.is_empty() {
+        return Err("empty file: expected a JPEG or PNG image".into());
+    }
+    let format = match image::guess_format(bytes) {
+        Ok(f @ (image::ImageFormat::Jpeg | image::ImageFormat::Png)) => f,
+        Ok(other) => return Err(format!("expected a JPEG or PNG image, found {other:?}")),
+        Err(_) => {
+            return Err(format!(
+                "expected a JPEG or PNG image, found neither signature (the file starts with {:02x?})",
+                &bytes[..bytes.len().min(8)]
+            ));
+        }
+    };
+    if format == image::ImageFormat::Jpeg {
+        let end = bytes.iter().rposition(|&b| b != 0).map_or(0, |i| i + 1);
+        if !bytes[..end].ends_with(&[0xFF, 0xD9]) {
+            return Err(format!(
+                "truncated JPEG: its {} bytes end before the end-of-image marker (FF D9)",
+                bytes.len()
+            ));
+        }
+    }
+    image::load_from_memory_with_format(bytes, format).map_err(|e| e.to_string())
+}
+
+/// Reads and decodes a camera image ([`decode_image`]).
+///
+/// # Errors
+/// [`DataError::Read`] for a missing or unreadable file, [`DataError::Image`] naming the
+/// file and what is wrong with it.
+pub fn read_image(path: &Path) -> Result<image::RgbImage, DataError> {
+    let bytes = std::fs::read(path).map_err(|error| DataError::Read {
+        path: path.to_path_buf(),
+        error,
+    })?;
+    decode_image(&bytes).map_err(|message| DataError::Image {
+        path: path.to_path_buf(),
+        message,
+    })
+}
+
 /// Decodes a mask PNG (any grey or colour PNG; nonzero = set) of the expected size.
 pub fn decode_mask_png(bytes: &[u8], rows: usize, cols: usize) -> Result<Mask, String> {
     let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
@@ -925,7 +981,7 @@ fn parse_record(
         path: ctx.path.to_path_buf(),
         line: Some(ctx.line),
         column: Some(e.column()),
-        field: String::new(),
+        field: scene::json_path_at_str(text, e.line(), e.column()),
         message: format!("invalid JSON: {}", bare(&e)),
     })?;
     let Value::Object(obj) = &value else {
@@ -1099,7 +1155,7 @@ impl Dataset {
             path: meta_path.clone(),
             line: Some(e.line()),
             column: Some(e.column()),
-            field: String::new(),
+            field: scene::json_path_at_str(&text, e.line(), e.column()),
             message: bare(&e),
         })?;
         let classes = meta.check(&meta_path)?;

@@ -630,7 +630,7 @@ fn image_size(bytes: &[u8], decode: bool) -> Result<(u32, u32), String> {
         return Err(format!("expected a PNG or JPEG image, found {format:?}"));
     }
     if decode {
-        let img = image::load_from_memory_with_format(bytes, format).map_err(|e| e.to_string())?;
+        let img = crate::dataset::decode_camera_image(bytes)?;
         Ok((img.width(), img.height()))
     } else {
         image::ImageReader::with_format(io::Cursor::new(bytes), format)

@@ -165,7 +165,7 @@ pub fn load(dir: &Path, device: &Device) -> Result<(Stsu, StsuConfig), Checkpoin
     })?;
     let config = StsuConfig::load_binary(&text).map_err(|e| CheckpointError::Config {
         path: config_path.clone(),
-        message: e.to_string(),
+        message: config_parse_message(&text, &e),
     })?;
     config
         .validate()
@@ -189,6 +189,32 @@ pub fn load(dir: &Path, device: &Device) -> Result<(Stsu, StsuConfig), Checkpoin
         });
     }
     Ok((model, config))
+}
+
+/// Why `config.json` does not parse: the line, the column and the field where the JSON
+/// parser stopped (e.g. `line 8, column 2, field `transformer`: EOF while parsing a value`),
+/// or burn's message when the text is not UTF-8.
+fn config_parse_message(text: &[u8], e: &burn::config::ConfigError) -> String {
+    let (Ok(utf8), Err(json)) = (
+        std::str::from_utf8(text),
+        serde_json::from_slice::<StsuConfig>(text),
+    ) else {
+        return e.to_string();
+    };
+    let message = json.to_string();
+    let suffix = format!(" at line {} column {}", json.line(), json.column());
+    let message = message.strip_suffix(&suffix).unwrap_or(&message);
+    let field = scene::json_path_at_str(utf8, json.line(), json.column());
+    let field = if field.is_empty() {
+        String::new()
+    } else {
+        format!(", field `{field}`")
+    };
+    format!(
+        "line {}, column {}{field}: {message}",
+        json.line(),
+        json.column()
+    )
 }
 
 fn config_error(path: &Path, e: &ConfigError) -> CheckpointError {

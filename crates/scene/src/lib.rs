@@ -59,6 +59,7 @@
 
 mod de;
 mod error;
+mod jsonpath;
 mod merge;
 mod read;
 mod types;
@@ -66,6 +67,7 @@ mod validate;
 mod write;
 
 pub use error::{Location, SceneError, Violation};
+pub use jsonpath::{json_path_at, json_path_at_str};
 pub use merge::merge_junctions;
 pub use read::{
     ReadOptions, ReadOutcome, SceneKind, Source, parse_scene, read_scenes, read_scenes_from_str,

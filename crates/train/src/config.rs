@@ -257,6 +257,22 @@ pub struct TrainConfig {
     pub eval_limit: usize,
 }
 
+/// A [`ConfigError::Parse`] of the TOML `text` with the line, the column and the key: the
+/// TOML parser's own error for the raw config (the path through JSON values that the
+/// reader takes loses them). Other errors are returned as they are.
+fn locate_toml(e: ConfigError, text: &str, path: &Path) -> ConfigError {
+    match e {
+        ConfigError::Parse { .. } => match toml::from_str::<RawConfig>(text) {
+            Err(located) => ConfigError::Parse {
+                path: path.to_path_buf(),
+                message: located.to_string().trim_end().to_owned(),
+            },
+            Ok(_) => e,
+        },
+        other => other,
+    }
+}
+
 impl TrainConfig {
     /// Reads a config file: TOML (`.toml`) or the resolved JSON a run saves (any other
     /// extension).
@@ -268,7 +284,8 @@ impl TrainConfig {
             path: path.to_path_buf(),
             error,
         })?;
-        let value = if path.extension().is_some_and(|e| e == "toml") {
+        let is_toml = path.extension().is_some_and(|e| e == "toml");
+        let value = if is_toml {
             let table: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse {
                 path: path.to_path_buf(),
                 message: e.to_string(),
@@ -283,7 +300,13 @@ impl TrainConfig {
                 message: e.to_string(),
             })?
         };
-        Self::from_value(value, path)
+        Self::from_value(value, path).map_err(|e| {
+            if is_toml {
+                locate_toml(e, &text, path)
+            } else {
+                e
+            }
+        })
     }
 
     /// A config from TOML text; `origin` names it in errors.
@@ -299,7 +322,7 @@ impl TrainConfig {
             path: origin.to_path_buf(),
             message: e.to_string(),
         })?;
-        Self::from_value(value, origin)
+        Self::from_value(value, origin).map_err(|e| locate_toml(e, text, origin))
     }
 
     fn from_value(value: Value, path: &Path) -> Result<Self, ConfigError> {

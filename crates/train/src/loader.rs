@@ -188,9 +188,12 @@ pub fn prepare_sample(
         token: record.token.clone(),
         message,
     };
-    let img = image::open(&path)
-        .map_err(|e| image_err(e.to_string()))?
-        .to_rgb8();
+    let img = data::dataset::read_image(&path).map_err(|e| {
+        image_err(match e {
+            data::dataset::DataError::Image { message, .. } => message,
+            other => other.to_string(),
+        })
+    })?;
     let [h, w] = input_size;
     let (hu, wu) = (
         u32::try_from(h).map_err(|e| image_err(e.to_string()))?,

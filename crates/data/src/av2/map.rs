@@ -184,7 +184,7 @@ impl Av2Map {
             bad(
                 Some(e.line()),
                 Some(e.column()),
-                String::new(),
+                scene::json_path_at_str(text, e.line(), e.column()),
                 format!("not an Argoverse 2 map archive: {e}"),
             )
         })?;

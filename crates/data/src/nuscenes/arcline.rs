@@ -74,6 +74,11 @@ fn compose(pose: Pose2, t: Pose2) -> Pose2 {
     ]
 }
 
+/// The longest arcline path accepted, metres. Real paths are tens to hundreds of metres;
+/// the cap keeps a corrupt length from allocating gigabytes of poses (a path of `L` metres
+/// is `L / resolution` poses).
+pub const MAX_PATH_LENGTH: f64 = 10_000.0;
+
 /// A checked arcline path: curvatures per segment and lengths.
 struct Path {
     start: Pose2,
@@ -97,6 +102,14 @@ impl Path {
         {
             return Err(ArclineError::Numbers(format!(
                 "segment_length {:?} must be three non-negative numbers",
+                path.segment_length
+            )));
+        }
+        let length: f64 = path.segment_length.iter().sum();
+        if length > MAX_PATH_LENGTH {
+            return Err(ArclineError::Numbers(format!(
+                "segment_length {:?} adds up to {length:?} m, longer than any lane \
+                 (at most {MAX_PATH_LENGTH} m)",
                 path.segment_length
             )));
         }

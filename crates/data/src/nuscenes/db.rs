@@ -156,7 +156,8 @@ where
     Table::new(path, records)
 }
 
-/// A JSON error of a file, with its line and column.
+/// A JSON error of a file, with its line and column, and the record and field there
+/// (`[3].timestamp`: the file is read again up to the error to find them).
 pub(crate) fn json_error(path: &Path, e: &serde_json::Error) -> DataError {
     let message = e.to_string();
     // serde_json appends " at line L column C"; the location goes into its own fields.
@@ -168,7 +169,9 @@ pub(crate) fn json_error(path: &Path, e: &serde_json::Error) -> DataError {
         path: path.to_path_buf(),
         line: (e.line() > 0).then_some(e.line()),
         column: (e.column() > 0).then_some(e.column()),
-        field: String::new(),
+        field: File::open(path)
+            .and_then(|f| scene::json_path_at(BufReader::new(f), e.line(), e.column()))
+            .unwrap_or_default(),
         message,
     }
 }

@@ -10,7 +10,7 @@
 //! outgoing lane (or connector) tokens. Coordinates are metres in the global frame; yaw is
 //! radians from +x towards +y.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 use serde::{Deserialize, Serialize};
 
@@ -313,10 +313,11 @@ pub struct MapExpansion {
     pub traffic_light: Vec<TrafficLight>,
     /// Lane connectors.
     pub lane_connector: Vec<LaneConnector>,
-    /// Centerline of each lane and lane connector, by token.
-    pub arcline_path_3: HashMap<String, Vec<ArclinePath>>,
-    /// Incoming and outgoing lanes, by token.
-    pub connectivity: HashMap<String, Connectivity>,
+    /// Centerline of each lane and lane connector, by token (sorted: a map written twice
+    /// is the same bytes).
+    pub arcline_path_3: BTreeMap<String, Vec<ArclinePath>>,
+    /// Incoming and outgoing lanes, by token (sorted).
+    pub connectivity: BTreeMap<String, Connectivity>,
 }
 
 /// A lane or connector record reduced to what the reader needs (its token).
