@@ -1,7 +1,7 @@
 //! Determinism (issue 10): `bevgraph eval --json` writes the same bytes on every run, with
 //! any `--threads` and any `RAYON_NUM_THREADS`; `bevgraph predict` writes the same scenes
-//! on every run of one thread count, and `bevgraph synth` the same dataset whatever
-//! `RAYON_NUM_THREADS` says.
+//! on every run and with `RAYON_NUM_THREADS` 1 and 2; `bevgraph synth` the same dataset
+//! whatever `RAYON_NUM_THREADS` says; `bevgraph export-nuscenes` the same files every run.
 //!
 //! Also covered elsewhere: `synth` across runs and `--threads` (synth_cli.rs), eval's
 //! numbers across `--threads` 1 and 3 (eval_cli.rs), a seeded training run on one thread
@@ -153,11 +153,12 @@ fn predict(ck: &Path, ds: &Path, out: &Path, rayon: usize) -> Vec<u8> {
 }
 
 #[test]
-fn predict_is_bit_identical_across_runs() {
+fn predict_is_bit_identical_across_runs_and_rayon_threads() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (ck, ds) = (tmp.path().join("ck"), tmp.path().join("ds"));
     tiny_checkpoint(&ck);
     synth(&ds, 1);
+    let mut per_count = Vec::new();
     for rayon in [1, 2] {
         let a = predict(&ck, &ds, &tmp.path().join("a.jsonl"), rayon);
         let b = predict(&ck, &ds, &tmp.path().join("b.jsonl"), rayon);
@@ -166,7 +167,14 @@ fn predict_is_bit_identical_across_runs() {
             a == b,
             "two runs with RAYON_NUM_THREADS={rayon} predict different scenes"
         );
+        per_count.push(a);
     }
+    // burn's flex backend splits its kernels over the rayon pool; with 1 and 2 threads the
+    // tiny network gives the same bits (measured here, not promised for every count).
+    assert!(
+        per_count[0] == per_count[1],
+        "RAYON_NUM_THREADS=1 and 2 predict different scenes"
+    );
 }
 
 fn export_nuscenes(out: &Path, threads: usize) {
