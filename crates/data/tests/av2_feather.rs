@@ -156,3 +156,46 @@ fn corrupt_and_truncated_files_are_errors_not_panics() {
         "{e}"
     );
 }
+
+/// Regression (fuzz target av2_feather): a footer block with a negative body length made
+/// arrow-ipc's reader unwrap `None` (a panic); one claiming a huge body made it allocate
+/// that much. Both are now errors naming the block.
+#[test]
+fn footer_blocks_outside_the_file_are_errors_not_panics() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let path = tmp.path().join("city_SE3_egovehicle.feather");
+    let ts: ArrayRef = Arc::new(Int64Array::from(vec![10, 20]));
+    write(&path, pose_columns(ts, f64s(&[1.0, 1.0])));
+    let bytes = std::fs::read(&path).expect("read");
+    // The footer's first record-batch block: offset (i64), metadata length (i32, padded),
+    // body length (i64), stored inline; find it and change the body length.
+    let n = bytes.len();
+    let footer_len = i32::from_le_bytes(bytes[n - 10..n - 6].try_into().expect("4 bytes"));
+    let start = n - 10 - usize::try_from(footer_len).expect("positive");
+    let footer = arrow_ipc::root_as_footer(&bytes[start..n - 10]).expect("footer");
+    let block = footer.recordBatches().expect("batches").get(0);
+    let mut pattern = block.offset().to_le_bytes().to_vec();
+    pattern.extend(block.metaDataLength().to_le_bytes());
+    pattern.extend([0; 4]);
+    pattern.extend(block.bodyLength().to_le_bytes());
+    let at = start
+        + bytes[start..]
+            .windows(pattern.len())
+            .position(|w| w == pattern.as_slice())
+            .expect("the block in the footer");
+    for body in [-1i64, 1 << 40] {
+        let mut bad = bytes.clone();
+        bad[at + 16..at + 24].copy_from_slice(&body.to_le_bytes());
+        let e = Table::from_bytes(&path, bad)
+            .expect_err("bad block")
+            .to_string();
+        assert!(
+            e.contains("not a readable feather")
+                && e.contains(&format!("record batch block 0 (offset {}", block.offset()))
+                && e.contains(&format!(
+                    "{body} body bytes) does not lie inside the {n}-byte file"
+                )),
+            "{e}"
+        );
+    }
+}

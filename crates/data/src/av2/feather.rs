@@ -32,6 +32,45 @@ pub struct Table {
 /// An error about a file, without a line (shared with the other sources).
 pub(crate) use crate::dataset::invalid;
 
+/// Checks that the blocks the footer of an Arrow IPC file lists (record batches and
+/// dictionaries) lie inside the file, before `arrow-ipc` reads them: its reader (60.2)
+/// unwraps a negative block length (a panic) and allocates whatever length a block claims.
+/// Files too short to hold a footer, or without the trailing magic, are left to the reader
+/// (which reports them).
+fn check_blocks(bytes: &[u8]) -> Result<(), String> {
+    const MAGIC: &[u8] = b"ARROW1";
+    let n = bytes.len();
+    if n < 2 * MAGIC.len() + 4 || !bytes.ends_with(MAGIC) {
+        return Ok(());
+    }
+    let at = n - MAGIC.len() - 4;
+    let footer_len = i32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]);
+    let footer = usize::try_from(footer_len)
+        .ok()
+        .and_then(|len| at.checked_sub(len))
+        .map(|start| &bytes[start..at])
+        .ok_or_else(|| format!("the footer length {footer_len} does not fit the {n}-byte file"))?;
+    let footer =
+        arrow_ipc::root_as_footer(footer).map_err(|e| format!("unreadable footer: {e}"))?;
+    let size = i64::try_from(n).unwrap_or(i64::MAX);
+    for (kind, blocks) in [
+        ("record batch", footer.recordBatches()),
+        ("dictionary", footer.dictionaries()),
+    ] {
+        for (i, b) in blocks.iter().flatten().enumerate() {
+            let (offset, meta, body) = (b.offset(), i64::from(b.metaDataLength()), b.bodyLength());
+            let end = offset.checked_add(meta).and_then(|e| e.checked_add(body));
+            if offset < 0 || meta < 0 || body < 0 || end.is_none_or(|e| e > size) {
+                return Err(format!(
+                    "{kind} block {i} (offset {offset}, {meta} metadata bytes, {body} body bytes) \
+                     does not lie inside the {n}-byte file"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 impl Table {
     /// Reads the feather file at `path` (all record batches).
     pub fn read(path: &Path) -> Result<Table, DataError> {
@@ -51,6 +90,7 @@ impl Table {
                 format!("not a readable feather (Arrow IPC) file: {e}"),
             )
         };
+        check_blocks(&bytes).map_err(|e| corrupt(&e))?;
         let reader = FileReader::try_new(Cursor::new(bytes), None).map_err(|e| corrupt(&e))?;
         let names = reader
             .schema()
