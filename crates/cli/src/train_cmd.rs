@@ -100,6 +100,25 @@ fn run_refine(a: &TrainArgs) -> Result<()> {
         summary.last_loss.unwrap_or(f64::NAN),
         summary.checkpoint.display()
     );
+    if let Some(e) = &summary.eval {
+        let row = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.4}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        crate::outln!(
+            "object IoU on {} val samples ({}):\n  raw boxes   mIoU {:.4}  {}\n  refined     mIoU {:.4}  {}\n  refined argmax mIoU {:.4}  {}",
+            e.samples,
+            e.classes.join(" "),
+            e.raw_miou,
+            row(&e.raw_iou),
+            e.refined_miou,
+            row(&e.refined_iou),
+            e.argmax_miou,
+            row(&e.argmax_iou)
+        );
+    }
     Ok(())
 }
 

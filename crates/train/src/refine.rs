@@ -162,6 +162,9 @@ pub struct RefineTrainConfig {
     pub min_score: f64,
     /// Cross-entropy weight per class name ([`BACKGROUND`] for the background).
     pub class_weights: BTreeMap<String, f64>,
+    /// At the end, score raw boxes and refined map ([`evaluate_refine`], protocol
+    /// `stsu-v1`) on at most this many val samples (0: no evaluation).
+    pub eval_limit: usize,
     /// AdamW and clipping (`backbone_lr` unused).
     pub optimizer: OptimizerConfig,
     /// The data loader.
@@ -181,6 +184,7 @@ impl Default for RefineTrainConfig {
             box_shortcut: true,
             min_score: 0.3,
             class_weights: BTreeMap::new(),
+            eval_limit: 100,
             optimizer: OptimizerConfig::default(),
             loader: LoaderConfig::default(),
         }
@@ -467,6 +471,9 @@ pub struct RefineSummary {
     pub samples_per_s: f64,
     /// The refinement net's checkpoint (`RUN/refine/last`).
     pub checkpoint: PathBuf,
+    /// The final evaluation on the val split (`None` when there is none or
+    /// `eval_limit` is 0).
+    pub eval: Option<RefineEval>,
 }
 
 /// Trains a refinement net on the frozen main network of the run `run_dir` (see the
@@ -587,11 +594,228 @@ pub fn train_refine(
             last_flush = Instant::now();
         }
     }
+    let samples_per_s = samples as f64 / t_run.elapsed().as_secs_f64().max(1e-9);
+    let val: Vec<usize> = (0..ds.samples.len())
+        .filter(|&i| ds.samples[i].split == data::dataset::Split::Val)
+        .take(cfg.eval_limit)
+        .collect();
+    let eval = if val.is_empty() {
+        None
+    } else {
+        let protocol = eval::protocol::Protocol::stsu_v1();
+        let e = evaluate_refine(&main, &model_cfg, &net, &refine_cfg, &ds, &val, &protocol)?;
+        run.log(serde_json::to_string(&e).unwrap_or_default());
+        Some(e)
+    };
     run.flush_log()?;
     Ok(RefineSummary {
         steps,
         last_loss,
-        samples_per_s: samples as f64 / t_run.elapsed().as_secs_f64().max(1e-9),
+        samples_per_s,
         checkpoint: last,
+        eval,
+    })
+}
+
+/// Semantic confusion counts per class over visible cells, summed over samples (the
+/// evaluation's object IoU, on dense per-class masks).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct SemanticCounts {
+    /// Cells in both the GT and the prediction, per class.
+    pub tp: Vec<u64>,
+    /// Cells predicted but not in the GT.
+    pub fp: Vec<u64>,
+    /// Cells in the GT but not predicted.
+    pub fn_: Vec<u64>,
+}
+
+impl SemanticCounts {
+    /// Zero counts for `n` classes.
+    pub fn new(n: usize) -> Self {
+        SemanticCounts {
+            tp: vec![0; n],
+            fp: vec![0; n],
+            fn_: vec![0; n],
+        }
+    }
+
+    /// Adds one sample: per class, the GT and the predicted cells (row-major masks of the
+    /// grid) and the visible cells (`None`: all).
+    ///
+    /// # Panics
+    /// If the class counts or mask sizes differ.
+    pub fn add(&mut self, gt: &[Vec<bool>], pred: &[Vec<bool>], visible: Option<&Mask>) {
+        assert_eq!(gt.len(), self.tp.len(), "one GT mask per class");
+        assert_eq!(pred.len(), self.tp.len(), "one predicted mask per class");
+        for (c, (g, p)) in gt.iter().zip(pred).enumerate() {
+            assert_eq!(g.len(), p.len(), "masks of one grid");
+            for (i, (&g, &p)) in g.iter().zip(p).enumerate() {
+                let seen = visible.is_none_or(|m| m.get(i / m.cols(), i % m.cols()));
+                if !seen {
+                    continue;
+                }
+                match (g, p) {
+                    (true, true) => self.tp[c] += 1,
+                    (false, true) => self.fp[c] += 1,
+                    (true, false) => self.fn_[c] += 1,
+                    (false, false) => {}
+                }
+            }
+        }
+    }
+
+    /// `tp / (tp + fp + fn + epsilon)` per class, and their mean.
+    pub fn iou(&self, epsilon: f64) -> (Vec<f64>, f64) {
+        let iou: Vec<f64> = (0..self.tp.len())
+            .map(|c| {
+                let tp = self.tp[c] as f64;
+                tp / (tp + self.fp[c] as f64 + self.fn_[c] as f64 + epsilon)
+            })
+            .collect();
+        let mean = iou.iter().sum::<f64>() / iou.len().max(1) as f64;
+        (iou, mean)
+    }
+}
+
+/// Per class of `classes`, the cells covered by `objects` of that class
+/// ([`model::refine::bev_box_cells`], the evaluation's rasterisation).
+pub fn class_masks(objects: &[scene::Object], classes: &[String], roi: &Roi) -> Vec<Vec<bool>> {
+    let cols = roi.cols();
+    let mut masks = vec![vec![false; roi.rows() * cols]; classes.len()];
+    for o in objects {
+        let Some(c) = classes.iter().position(|n| *n == o.class) else {
+            continue;
+        };
+        let cells = bev_box_cells(&BevBox::new(o.center, o.length, o.width, o.yaw), roi);
+        for (r, c0, c1) in cells.iter() {
+            let row = r as usize * cols;
+            masks[c][row + c0 as usize..=row + c1 as usize].fill(true);
+        }
+    }
+    masks
+}
+
+/// Object IoU per class of the raw boxes and of the refined map on some samples.
+#[derive(Clone, Debug, Serialize)]
+pub struct RefineEval {
+    /// Always `"refine_eval"`.
+    pub kind: &'static str,
+    /// Samples scored.
+    pub samples: usize,
+    /// The protocol's scored classes.
+    pub classes: Vec<String>,
+    /// The raw boxes (the evaluation's own object IoU, score `>=` the protocol's threshold).
+    pub raw_iou: Vec<f64>,
+    /// Mean of `raw_iou`.
+    pub raw_miou: f64,
+    /// The refined map, a cell being class `c` where its probability is `>` the protocol's
+    /// `refine_thresholds[c]` (0.5 for a class without one), as the reference code scores it.
+    pub refined_iou: Vec<f64>,
+    /// Mean of `refined_iou`.
+    pub refined_miou: f64,
+    /// The refined map's argmax (the reference code's second variant).
+    pub argmax_iou: Vec<f64>,
+    /// Mean of `argmax_iou`.
+    pub argmax_miou: f64,
+}
+
+/// Scores the raw boxes of `main` and the refined map of `net` on the dataset samples
+/// `indices` (no augmentation) with the object part of `protocol`.
+///
+/// # Errors
+/// [`RefineError`] for an unreadable image or mask, or a protocol without objects.
+pub fn evaluate_refine(
+    main: &Stsu,
+    model_cfg: &model::StsuConfig,
+    net: &RefineNet,
+    cfg: &RefineConfig,
+    ds: &Dataset,
+    indices: &[usize],
+    protocol: &eval::protocol::Protocol,
+) -> Result<RefineEval, RefineError> {
+    let invalid = |message: String| RefineError::Invalid {
+        path: PathBuf::from(protocol.name.clone()),
+        message,
+    };
+    let objects = protocol
+        .objects
+        .as_ref()
+        .ok_or_else(|| invalid("the protocol scores no objects".into()))?;
+    let classes = &objects.classes;
+    let model_classes = &model_cfg.classes;
+    let post = model_cfg
+        .postprocess()
+        .map_err(|e| invalid(e.to_string()))?;
+    let roi = cfg.roi();
+    let plane = roi.rows() * roi.cols();
+    let frozen = main.valid();
+    let refine = net.valid();
+    let device = frozen.input_proj.weight.val().device();
+    let mut raw = eval::objects::ObjectAccumulator::new(objects);
+    let (mut thresholded, mut argmax) = (
+        SemanticCounts::new(classes.len()),
+        SemanticCounts::new(classes.len()),
+    );
+    for &i in indices {
+        let record = &ds.samples[i];
+        let s = crate::loader::prepare_sample(ds, record, model_cfg.input_size, 0.0)
+            .map_err(TrainError::from)?;
+        let [h, w] = model_cfg.input_size;
+        let images = Tensor::<4>::from_data(TensorData::new(s.pixels, [1, 3, h, w]), &device);
+        let input = model::StsuInput::new(images, &[s.camera]);
+        let (out, maps) = frozen.forward_with_features(input.clone());
+        let pred = post.forward(&out, &[record.token.as_str()]);
+        let mask = ds.load_mask(record)?;
+        raw.add(&eval::input::object_sample(
+            &roi,
+            objects,
+            &record.scene,
+            pred.first(),
+            mask.clone(),
+        ));
+        let probs = refine.probabilities(RefineInput::new(cfg, &out.objects, &maps, &input));
+        let probs: Vec<f32> = probs
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap_or_default();
+        let c1 = model_classes.len() + 1;
+        let best: Vec<usize> = (0..plane)
+            .map(|cell| {
+                (0..c1)
+                    .max_by(|&a, &b| probs[a * plane + cell].total_cmp(&probs[b * plane + cell]))
+                    .unwrap_or(c1 - 1)
+            })
+            .collect();
+        let (mut by_threshold, mut by_argmax) = (Vec::new(), Vec::new());
+        for name in classes {
+            let k = model_classes.iter().position(|n| n == name);
+            let t = objects.refine_thresholds.get(name).copied().unwrap_or(0.5) as f32;
+            by_threshold.push(match k {
+                Some(k) => probs[k * plane..(k + 1) * plane]
+                    .iter()
+                    .map(|&p| p > t)
+                    .collect(),
+                None => vec![false; plane],
+            });
+            by_argmax.push(best.iter().map(|&b| Some(b) == k).collect());
+        }
+        let gt = class_masks(&record.scene.objects, classes, &roi);
+        thresholded.add(&gt, &by_threshold, mask.as_ref());
+        argmax.add(&gt, &by_argmax, mask.as_ref());
+    }
+    let m = raw.finish();
+    let (refined_iou, refined_miou) = thresholded.iou(objects.epsilon);
+    let (argmax_iou, argmax_miou) = argmax.iou(objects.epsilon);
+    Ok(RefineEval {
+        kind: "refine_eval",
+        samples: indices.len(),
+        classes: classes.clone(),
+        raw_iou: m.iou,
+        raw_miou: m.miou,
+        refined_iou,
+        refined_miou,
+        argmax_iou,
+        argmax_miou,
     })
 }
