@@ -114,30 +114,8 @@ fn save_with(
     config
         .validate()
         .map_err(|e| config_error(&config_path, &e))?;
-    std::fs::create_dir_all(dir).map_err(|e| CheckpointError::Io {
-        path: dir.to_path_buf(),
-        message: format!("cannot create the checkpoint directory: {e}"),
-    })?;
-    let weights_path = dir.join(WEIGHTS_FILE);
-    let mut store = BurnpackStore::from_bytes(None);
-    model
-        .save_into(&mut store)
-        .and_then(|()| store.get_bytes())
-        .map_err(|e| CheckpointError::Io {
-            path: weights_path.clone(),
-            message: format!("cannot serialise the weights: {e}"),
-        })
-        .and_then(|bytes| {
-            write(&weights_path, &bytes).map_err(|message| CheckpointError::Io {
-                path: weights_path.clone(),
-                message,
-            })
-        })?;
     let json = burn::config::config_to_json(config);
-    write(&config_path, json.as_bytes()).map_err(|message| CheckpointError::Io {
-        path: config_path,
-        message,
-    })
+    write_checkpoint(dir, &config_path, WEIGHTS_FILE, model, &json, write)
 }
 
 /// Loads the checkpoint in `dir` onto `device`: builds the model from `dir/config.json`,
@@ -149,11 +127,60 @@ fn save_with(
 /// [`CheckpointError::Mismatch`] listing the keys and shapes when the weights do not fit
 /// the config (e.g. weights of another preset).
 pub fn load(dir: &Path, device: &Device) -> Result<(Stsu, StsuConfig), CheckpointError> {
+    let (config_path, weights_path, text) = checkpoint_files(dir, CONFIG_FILE, WEIGHTS_FILE)?;
+    let config = StsuConfig::load_binary(&text).map_err(|e| CheckpointError::Config {
+        path: config_path.clone(),
+        message: config_parse_message(&text, &e),
+    })?;
+    config
+        .validate()
+        .map_err(|e| config_error(&config_path, &e))?;
+    let mut model = config.init(device);
+    read_weights(&mut model, weights_path)?;
+    Ok((model, config))
+}
+
+/// Writes a checkpoint into `dir` (created if needed) with `write`: `module`'s weights as
+/// burnpack `dir/weights_file`, then `config_json` to `config_path` (inside `dir`); the
+/// weights first, so a config never names weights that are not there yet.
+pub(crate) fn write_checkpoint<M: ModuleSnapshot>(
+    dir: &Path,
+    config_path: &Path,
+    weights_file: &str,
+    module: &M,
+    config_json: &str,
+    write: impl Fn(&Path, &[u8]) -> Result<(), String>,
+) -> Result<(), CheckpointError> {
+    std::fs::create_dir_all(dir).map_err(|e| CheckpointError::Io {
+        path: dir.to_path_buf(),
+        message: format!("cannot create the checkpoint directory: {e}"),
+    })?;
+    let weights_path = dir.join(weights_file);
+    let io = |path: &Path, message: String| CheckpointError::Io {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut store = BurnpackStore::from_bytes(None);
+    let bytes = module
+        .save_into(&mut store)
+        .and_then(|()| store.get_bytes())
+        .map_err(|e| io(&weights_path, format!("cannot serialise the weights: {e}")))?;
+    write(&weights_path, &bytes).map_err(|m| io(&weights_path, m))?;
+    write(config_path, config_json.as_bytes()).map_err(|m| io(config_path, m))
+}
+
+/// The paths of a checkpoint's config and weights files in `dir` and the config's bytes,
+/// once the directory and both files are known to be there.
+pub(crate) fn checkpoint_files(
+    dir: &Path,
+    config_file: &str,
+    weights_file: &str,
+) -> Result<(PathBuf, PathBuf, Vec<u8>), CheckpointError> {
     if !dir.is_dir() {
         return Err(CheckpointError::MissingDir(dir.to_path_buf()));
     }
-    let config_path = dir.join(CONFIG_FILE);
-    let weights_path = dir.join(WEIGHTS_FILE);
+    let config_path = dir.join(config_file);
+    let weights_path = dir.join(weights_file);
     for p in [&config_path, &weights_path] {
         if !p.is_file() {
             return Err(CheckpointError::MissingFile(p.clone()));
@@ -163,19 +190,20 @@ pub fn load(dir: &Path, device: &Device) -> Result<(Stsu, StsuConfig), Checkpoin
         path: config_path.clone(),
         message: e.to_string(),
     })?;
-    let config = StsuConfig::load_binary(&text).map_err(|e| CheckpointError::Config {
-        path: config_path.clone(),
-        message: config_parse_message(&text, &e),
-    })?;
-    config
-        .validate()
-        .map_err(|e| config_error(&config_path, &e))?;
-    let mut model = config.init(device);
+    Ok((config_path, weights_path, text))
+}
+
+/// Loads the burnpack file `weights_path` into `module` (built from its config); every key
+/// and shape must fit ([`CheckpointError::Mismatch`] lists what does not).
+pub(crate) fn read_weights<M: ModuleSnapshot>(
+    module: &mut M,
+    weights_path: PathBuf,
+) -> Result<(), CheckpointError> {
     let mut store = BurnpackStore::from_file(&weights_path)
         .auto_extension(false)
         .allow_partial(true)
         .validate(false);
-    let result = model
+    let result = module
         .load_from(&mut store)
         .map_err(|e| CheckpointError::Io {
             path: weights_path.clone(),
@@ -188,7 +216,7 @@ pub fn load(dir: &Path, device: &Device) -> Result<(Stsu, StsuConfig), Checkpoin
             problems,
         });
     }
-    Ok((model, config))
+    Ok(())
 }
 
 /// Why `config.json` does not parse: the line, the column and the field where the JSON

@@ -68,14 +68,13 @@ use std::path::Path;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
-use burn::store::{BurnpackStore, ModuleSnapshot};
 use burn::tensor::activation::{relu, softmax};
 use burn::tensor::module::{avg_pool2d, interpolate};
 use burn::tensor::ops::{AvgPoolOptions, GridSampleOptions, InterpolateMode, InterpolateOptions};
 use geom::{BevBox, Pinhole, Point, Roi, Spans};
 
 use crate::boxes::BoxParams;
-use crate::checkpoint::{CheckpointError, problems};
+use crate::checkpoint::{CheckpointError, checkpoint_files, read_weights, write_checkpoint};
 use crate::config::{ConfigError, StsuConfig};
 use crate::input::StsuInput;
 use crate::output::ObjectOutput;
@@ -654,23 +653,15 @@ pub fn save(dir: &Path, net: &RefineNet, config: &RefineConfig) -> Result<(), Ch
         path: config_path.clone(),
         message: e.to_string(),
     })?;
-    let io = |path: &Path, message: String| CheckpointError::Io {
-        path: path.to_path_buf(),
-        message,
-    };
-    std::fs::create_dir_all(dir)
-        .map_err(|e| io(dir, format!("cannot create the checkpoint directory: {e}")))?;
-    let weights_path = dir.join(WEIGHTS_FILE);
-    let mut store = BurnpackStore::from_bytes(None);
-    let bytes = net
-        .save_into(&mut store)
-        .and_then(|()| store.get_bytes())
-        .map_err(|e| io(&weights_path, format!("cannot serialise the weights: {e}")))?;
-    scene::write_bytes_atomic(&weights_path, &bytes)
-        .map_err(|e| io(&weights_path, e.to_string()))?;
     let json = burn::config::config_to_json(config);
-    scene::write_bytes_atomic(&config_path, json.as_bytes())
-        .map_err(|e| io(&config_path, e.to_string()))
+    write_checkpoint(
+        dir,
+        &config_path,
+        WEIGHTS_FILE,
+        net,
+        &json,
+        |path, bytes| scene::write_bytes_atomic(path, bytes).map_err(|e| e.to_string()),
+    )
 }
 
 /// Whether `dir` holds a refine checkpoint (both files).
@@ -685,20 +676,7 @@ pub fn exists(dir: &Path) -> bool {
 /// absent, [`CheckpointError::Config`] for an unreadable or invalid config,
 /// [`CheckpointError::Mismatch`] listing the keys and shapes that do not fit.
 pub fn load(dir: &Path, device: &Device) -> Result<(RefineNet, RefineConfig), CheckpointError> {
-    if !dir.is_dir() {
-        return Err(CheckpointError::MissingDir(dir.to_path_buf()));
-    }
-    let config_path = dir.join(CONFIG_FILE);
-    let weights_path = dir.join(WEIGHTS_FILE);
-    for p in [&config_path, &weights_path] {
-        if !p.is_file() {
-            return Err(CheckpointError::MissingFile(p.clone()));
-        }
-    }
-    let text = std::fs::read(&config_path).map_err(|e| CheckpointError::Io {
-        path: config_path.clone(),
-        message: e.to_string(),
-    })?;
+    let (config_path, weights_path, text) = checkpoint_files(dir, CONFIG_FILE, WEIGHTS_FILE)?;
     let config_err = |message: String| CheckpointError::Config {
         path: config_path.clone(),
         message,
@@ -706,21 +684,7 @@ pub fn load(dir: &Path, device: &Device) -> Result<(RefineNet, RefineConfig), Ch
     let config = RefineConfig::load_binary(&text).map_err(|e| config_err(e.to_string()))?;
     config.validate().map_err(|e| config_err(e.to_string()))?;
     let mut net = config.init(device);
-    let mut store = BurnpackStore::from_file(&weights_path)
-        .auto_extension(false)
-        .allow_partial(true)
-        .validate(false);
-    let result = net.load_from(&mut store).map_err(|e| CheckpointError::Io {
-        path: weights_path.clone(),
-        message: format!("cannot read the weights: {e}"),
-    })?;
-    let problems = problems(&result, |_| false);
-    if !problems.is_empty() {
-        return Err(CheckpointError::Mismatch {
-            path: weights_path,
-            problems,
-        });
-    }
+    read_weights(&mut net, weights_path)?;
     Ok((net, config))
 }
 
