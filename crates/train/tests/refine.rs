@@ -2,15 +2,14 @@
 //! config errors, that no gradient reaches the frozen main network, and a few steps end to
 //! end on a tiny synthetic dataset that leave the main checkpoint untouched.
 
+mod common;
+
 use std::path::Path;
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
-use data::dataset::{DatasetMeta, DatasetWriter, Sample, split_for};
-use data::groundtruth::ground_truth;
-use data::render::{RenderConfig, encode_jpeg, render};
-use data::worldgen::{WorldConfig, generate_world, sample_rng};
-use geom::{BevBox, Mask, Parametrisation, Pinhole, Point, Roi};
+use common::synth;
+use geom::{BevBox, Mask, Pinhole, Point, Roi};
 use model::refine::RefineConfig;
 use model::{SampleCamera, StsuConfig};
 use scene::{ClassList, Object, Scene};
@@ -292,40 +291,6 @@ fn gradients_do_not_reach_the_main_network() {
     );
     let (with, total) = any_grad(&net, &grads);
     assert_eq!(with, total, "every refine parameter has a gradient");
-}
-
-/// Writes a synthetic dataset of `n` samples (200 x 112 images, a quarter val) into `dir`.
-fn synth(dir: &Path, n: usize, seed: u64) {
-    let world_cfg = WorldConfig {
-        image_width: 200,
-        image_height: 112,
-        ..WorldConfig::default()
-    };
-    let (roi, classes) = (Roi::default(), ClassList::paper());
-    let meta = DatasetMeta::new(
-        "synthetic",
-        "synthetic",
-        &roi,
-        &classes,
-        Parametrisation::ChordLength,
-    );
-    let mut w = DatasetWriter::create(dir, meta).expect("create dataset");
-    for i in 0..n {
-        let mut rng = sample_rng(seed, i as u64);
-        let (world, rig) = generate_world(&mut rng, &world_cfg);
-        let gt = ground_truth(&world, &rig, &roi, &classes, Parametrisation::ChordLength);
-        let img = render(&world, &rig, &RenderConfig::default(), &mut rng);
-        let jpeg = encode_jpeg(&img.image, 90).expect("jpeg");
-        let sample = Sample::from_rig(
-            format!("s{i:03}"),
-            split_for(i as u64, 0.25),
-            &rig,
-            world.left_hand_traffic,
-            gt.scene,
-        );
-        w.add(sample, &jpeg, Some(&gt.visibility)).expect("add");
-    }
-    w.finish().expect("finish");
 }
 
 #[test]

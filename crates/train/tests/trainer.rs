@@ -3,51 +3,14 @@
 //! weights as an uninterrupted run, stops on a NaN with a clear message, and overfits one
 //! small batch.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
-use data::dataset::{DatasetMeta, DatasetWriter, Sample, split_for};
-use data::groundtruth::ground_truth;
-use data::render::{RenderConfig, encode_jpeg, render};
-use data::worldgen::{WorldConfig, generate_world, sample_rng};
-use geom::{Parametrisation, Roi};
-use scene::ClassList;
+use common::synth;
 use train::config::{Duration, TrainConfig};
 use train::trainer::{Silent, TrainError, TrainOptions, train};
-
-/// Writes a synthetic dataset of `n` samples (200 x 112 images, a quarter val) into `dir`.
-fn synth(dir: &Path, n: usize, seed: u64) {
-    let world_cfg = WorldConfig {
-        image_width: 200,
-        image_height: 112,
-        ..WorldConfig::default()
-    };
-    let (roi, classes) = (Roi::default(), ClassList::paper());
-    let meta = DatasetMeta::new(
-        "synthetic",
-        "synthetic",
-        &roi,
-        &classes,
-        Parametrisation::ChordLength,
-    );
-    let mut w = DatasetWriter::create(dir, meta).expect("create dataset");
-    for i in 0..n {
-        let mut rng = sample_rng(seed, i as u64);
-        let (world, rig) = generate_world(&mut rng, &world_cfg);
-        let gt = ground_truth(&world, &rig, &roi, &classes, Parametrisation::ChordLength);
-        let img = render(&world, &rig, &RenderConfig::default(), &mut rng);
-        let jpeg = encode_jpeg(&img.image, 90).expect("jpeg");
-        let sample = Sample::from_rig(
-            format!("s{i:03}"),
-            split_for(i as u64, 0.25),
-            &rig,
-            world.left_hand_traffic,
-            gt.scene,
-        );
-        w.add(sample, &jpeg, Some(&gt.visibility)).expect("add");
-    }
-    w.finish().expect("finish");
-}
 
 fn tiny_config() -> TrainConfig {
     let path = concat!(
