@@ -100,6 +100,33 @@ pub struct OptimizerConfig {
     pub epsilon: f64,
 }
 
+impl OptimizerConfig {
+    /// Checks the ranges of everything but `backbone_lr` (which only the main stage uses):
+    /// `Err((key, message))` with keys `optimizer.*`.
+    pub(crate) fn validate(&self) -> Result<(), (String, String)> {
+        let err = |k: &str, m: String| Err((k.to_owned(), m));
+        for (k, v) in [
+            ("optimizer.lr", self.lr),
+            ("optimizer.weight_decay", self.weight_decay),
+            ("optimizer.clip_norm", self.clip_norm),
+            ("optimizer.epsilon", self.epsilon),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return err(k, format!("must be a finite number >= 0, got {v}"));
+            }
+        }
+        for (k, v) in [
+            ("optimizer.beta1", self.beta1),
+            ("optimizer.beta2", self.beta2),
+        ] {
+            if !(0.0..1.0).contains(&v) {
+                return err(k, format!("must be in [0, 1), got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for OptimizerConfig {
     /// SPEC §7 (reference code): lr 1e-4 for the transformer and heads, 1e-5 for the
     /// backbone, weight decay 1e-4, clipping at 0.1.
@@ -404,23 +431,14 @@ impl TrainConfig {
         if self.batch_size == 0 {
             return err("batch_size", "must be at least 1".into());
         }
-        let o = &self.optimizer;
-        for (k, v) in [
-            ("optimizer.lr", o.lr),
-            ("optimizer.backbone_lr", o.backbone_lr),
-            ("optimizer.weight_decay", o.weight_decay),
-            ("optimizer.clip_norm", o.clip_norm),
-            ("optimizer.epsilon", o.epsilon),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return err(k, format!("must be a finite number >= 0, got {v}"));
-            }
+        let backbone_lr = self.optimizer.backbone_lr;
+        if !(backbone_lr.is_finite() && backbone_lr >= 0.0) {
+            return err(
+                "optimizer.backbone_lr",
+                format!("must be a finite number >= 0, got {backbone_lr}"),
+            );
         }
-        for (k, v) in [("optimizer.beta1", o.beta1), ("optimizer.beta2", o.beta2)] {
-            if !(0.0..1.0).contains(&v) {
-                return err(k, format!("must be in [0, 1), got {v}"));
-            }
-        }
+        self.optimizer.validate()?;
         self.schedule.validate().or_else(|(k, m)| err(&k, m))?;
         let a = &self.augment;
         if !(0.0..=1.0).contains(&a.probability) {

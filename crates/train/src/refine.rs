@@ -237,22 +237,7 @@ impl RefineTrainConfig {
                 format!("must be in [0, 1], got {}", self.min_score),
             );
         }
-        let o = &self.optimizer;
-        for (k, v) in [
-            ("optimizer.lr", o.lr),
-            ("optimizer.weight_decay", o.weight_decay),
-            ("optimizer.clip_norm", o.clip_norm),
-            ("optimizer.epsilon", o.epsilon),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return err(k, format!("must be a finite number >= 0, got {v}"));
-            }
-        }
-        for (k, v) in [("optimizer.beta1", o.beta1), ("optimizer.beta2", o.beta2)] {
-            if !(0.0..1.0).contains(&v) {
-                return err(k, format!("must be in [0, 1), got {v}"));
-            }
-        }
+        self.optimizer.validate()?;
         for (name, &w) in &self.class_weights {
             if !(w.is_finite() && w >= 0.0) {
                 return err(
