@@ -143,6 +143,7 @@ pub fn shift_scene(
         },
         objects,
         visibility: None,
+        semantic: None,
     }
 }
 
@@ -299,6 +300,7 @@ mod tests {
             },
             objects: vec![car.clone(), gone],
             visibility: Some("masks/t.png".into()),
+            semantic: None,
         };
         let out = shift_scene(&scene, &roi, &cam, beta, Parametrisation::ChordLength);
         assert_eq!(out.lanes.lanes.len(), 2);
@@ -333,6 +335,7 @@ mod tests {
             },
             objects: vec![],
             visibility: None,
+            semantic: None,
         };
         let out = shift_scene(&scene, &roi, &camera(), 5.0, Parametrisation::ChordLength);
         let p = &out.lanes.lanes[0].points;

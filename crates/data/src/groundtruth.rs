@@ -677,6 +677,7 @@ pub fn ground_truth(
             },
             objects,
             visibility: None,
+            semantic: None,
         },
         visibility,
         lane_ids: kept_map_ids,

@@ -108,6 +108,7 @@ pub fn generate_pair(rng: &mut Rng, index: usize, s: &PairSettings) -> (Scene, S
         },
         objects: objects.clone(),
         visibility: None,
+        semantic: None,
     };
 
     // Predictions: most GT lanes jittered, some dropped or duplicated, some invented.
@@ -182,6 +183,7 @@ pub fn generate_pair(rng: &mut Rng, index: usize, s: &PairSettings) -> (Scene, S
         },
         objects: pred_objects,
         visibility: None,
+        semantic: None,
     };
     (gt, pred)
 }

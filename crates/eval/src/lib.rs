@@ -20,6 +20,7 @@
 //!     lanes: LaneGraph { lanes: vec![lane(-2.0), lane(2.0)], edges: vec![], association: None },
 //!     objects: vec![],
 //!     visibility: None,
+//!     semantic: None,
 //! };
 //! let pred = gt.clone();
 //! let report = evaluate(&[gt], &[pred], &[], &Protocol::stsu_v1(), &EvalOptions::default()).unwrap();

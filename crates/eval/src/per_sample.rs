@@ -16,6 +16,7 @@
 //!     lanes: LaneGraph { lanes: vec![lane(-2.0), lane(2.0)], edges: vec![], association: None },
 //!     objects: vec![],
 //!     visibility: None,
+//!     semantic: None,
 //! };
 //! let pred = gt.clone();
 //! let per = evaluate_per_sample(&[gt], &[pred], &[], &Protocol::stsu_v1(), &EvalOptions::default()).unwrap();
@@ -229,6 +230,7 @@ mod tests {
             },
             objects: vec![],
             visibility: None,
+            semantic: None,
         }
     }
 

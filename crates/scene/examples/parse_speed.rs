@@ -53,6 +53,7 @@ fn synth(n_scenes: usize, n_lanes: usize, n_objects: usize, with_association: bo
                 })
                 .collect(),
             visibility: None,
+            semantic: None,
         })
         .collect()
 }

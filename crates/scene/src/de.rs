@@ -10,6 +10,7 @@ use std::fmt;
 use serde::de::{self, DeserializeSeed, Error as _, IgnoredAny, MapAccess, SeqAccess, Visitor};
 
 use crate::read::SceneKind;
+use crate::semantic::SemanticRef;
 use crate::types::{Centerline, LaneGraph, Object, Scene};
 
 /// One segment of a field path.
@@ -94,6 +95,7 @@ enum Level {
     Scene,
     Lane(usize),
     Object(usize),
+    Semantic,
 }
 
 impl Level {
@@ -102,6 +104,7 @@ impl Level {
             Level::Scene => (name.to_owned(), name.to_owned()),
             Level::Lane(i) => (format!("lanes[{i}].{name}"), format!("lanes[].{name}")),
             Level::Object(i) => (format!("objects[{i}].{name}"), format!("objects[].{name}")),
+            Level::Semantic => (format!("semantic.{name}"), format!("semantic.{name}")),
         }
     }
 }
@@ -768,6 +771,7 @@ const SCENE_FIELDS: &[&str] = &[
     "association",
     "objects",
     "visibility",
+    "semantic",
 ];
 
 /// Deserialises one scene. The association's row lengths are left in the context.
@@ -791,7 +795,7 @@ impl<'de> Visitor<'de> for SceneSeed<'_> {
         let known = if gt {
             "token, lanes, edges, objects, visibility"
         } else {
-            "token, lanes, edges, association, objects"
+            "token, lanes, edges, association, objects, semantic"
         };
         let mut token = None;
         let mut lanes = None;
@@ -801,6 +805,8 @@ impl<'de> Visitor<'de> for SceneSeed<'_> {
         let mut objects = None;
         let mut visibility = None;
         let mut has_visibility = false;
+        let mut semantic = None;
+        let mut has_semantic = false;
         while let Some(key) = map.next_key_seed(KeySeed(SCENE_FIELDS))? {
             match key {
                 Key::Known(0) => {
@@ -845,6 +851,20 @@ impl<'de> Visitor<'de> for SceneSeed<'_> {
                     let r = map.next_value_seed(Objects(ctx));
                     objects = Some(at(ctx, Seg::Key("objects"), r)?);
                 }
+                Key::Known(6) => {
+                    if gt {
+                        ctx.err_path.push(Seg::Key("semantic"));
+                        return Err(A::Error::custom(
+                            "unexpected semantic map: it belongs to predictions (the refinement net's output)",
+                        ));
+                    }
+                    if has_semantic {
+                        return Err(duplicate(ctx, "semantic"));
+                    }
+                    has_semantic = true;
+                    let r = map.next_value_seed(OptSemantic(ctx));
+                    semantic = at(ctx, Seg::Key("semantic"), r)?;
+                }
                 Key::Known(_) => {
                     if has_visibility {
                         return Err(duplicate(ctx, "visibility"));
@@ -870,6 +890,102 @@ impl<'de> Visitor<'de> for SceneSeed<'_> {
             },
             objects: objects.unwrap_or_default(),
             visibility,
+            semantic,
         })
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The semantic map reference
+
+const SEMANTIC_FIELDS: &[&str] = &["path", "classes"];
+
+/// `{"path": "...", "classes": ["car", ...]}` or `null`.
+struct OptSemantic<'c>(&'c mut Ctx);
+
+impl<'de> DeserializeSeed<'de> for OptSemantic<'_> {
+    type Value = Option<SemanticRef>;
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_option(self)
+    }
+}
+
+impl<'de> Visitor<'de> for OptSemantic<'_> {
+    type Value = Option<SemanticRef>;
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("a semantic map {\"path\": \"...png\", \"classes\": [...]} or null")
+    }
+    fn visit_none<E: de::Error>(self) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_unit<E: de::Error>(self) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_some<D: de::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_map(self)
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+        let ctx = self.0;
+        let mut path = None;
+        let mut classes = None;
+        while let Some(key) = map.next_key_seed(KeySeed(SEMANTIC_FIELDS))? {
+            match key {
+                Key::Known(0) => {
+                    if path.is_some() {
+                        return Err(duplicate(ctx, "path"));
+                    }
+                    let r = map.next_value_seed(Text("a path to a PNG (a string)"));
+                    path = Some(at(ctx, Seg::Key("path"), r)?);
+                }
+                Key::Known(_) => {
+                    if classes.is_some() {
+                        return Err(duplicate(ctx, "classes"));
+                    }
+                    let r = map.next_value_seed(Names(ctx));
+                    classes = Some(at(ctx, Seg::Key("classes"), r)?);
+                }
+                Key::Unknown(name) => {
+                    unknown_field(ctx, &mut map, name, Level::Semantic, "path, classes")?;
+                }
+            }
+        }
+        let Some(path) = path else {
+            return Err(missing(
+                ctx,
+                "path",
+                "the PNG's path, relative to the scene file",
+            ));
+        };
+        let Some(classes) = classes else {
+            return Err(missing(ctx, "classes", "the class of each plane, in order"));
+        };
+        Ok(Some(SemanticRef { path, classes }))
+    }
+}
+
+/// A list of class names.
+struct Names<'c>(&'c mut Ctx);
+
+impl<'de> DeserializeSeed<'de> for Names<'_> {
+    type Value = Vec<String>;
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_seq(self)
+    }
+}
+
+impl<'de> Visitor<'de> for Names<'_> {
+    type Value = Vec<String>;
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("a list of class names")
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+        let mut out = Vec::new();
+        loop {
+            let r = seq.next_element_seed(Text("a class name (a string)"));
+            match at(self.0, Seg::Index(out.len()), r)? {
+                Some(n) => out.push(n),
+                None => return Ok(out),
+            }
+        }
     }
 }

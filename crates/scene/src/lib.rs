@@ -18,6 +18,12 @@
 //!
 //! The object classes are data ([`ClassList`]), not code.
 //!
+//! A prediction may carry the refinement net's semantic map ([`semantic`]): per-class
+//! probabilities on the 196 x 200 grid in a 16-bit grey PNG beside the file, referenced as
+//! `"semantic": {"path": "pred.semantic/TOKEN.png", "classes": ["car", ...]}` (the path
+//! relative to the scene file, one stacked plane per class in that order). The reader
+//! checks the reference and the PNG's header; [`SemanticMap::read`] decodes it.
+//!
 //! ```
 //! use scene::{ClassList, ReadOptions, read_scenes, write_scenes, merge_junctions};
 //!
@@ -62,6 +68,7 @@ mod error;
 mod jsonpath;
 mod merge;
 mod read;
+pub mod semantic;
 mod types;
 mod validate;
 mod write;
@@ -72,6 +79,7 @@ pub use merge::merge_junctions;
 pub use read::{
     ReadOptions, ReadOutcome, SceneKind, Source, parse_scene, read_scenes, read_scenes_from_str,
 };
+pub use semantic::{SemanticMap, SemanticRef};
 pub use types::{Centerline, ClassList, ClassListError, LaneGraph, Object, Scene};
 pub use validate::validate;
 pub use write::{to_json_value, write_atomic, write_bytes_atomic, write_scenes};

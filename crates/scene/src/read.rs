@@ -301,6 +301,11 @@ fn parse_item(
         &mut notes,
     )
     .map_err(|v| origin.invalid(v))?;
+    if let Some(m) = &scene.semantic {
+        let path = m.resolve(origin.path);
+        crate::semantic::check_file(&path, &path.display().to_string(), m.classes.len())
+            .map_err(|message| origin.invalid(Violation::new("semantic.path", message)))?;
+    }
     if opts.kind == SceneKind::Prediction {
         if notes.iter().any(|n| n.kind == NoteKind::DuplicateEdge) {
             dedup_edges(&mut scene.lanes.edges);
@@ -570,8 +575,8 @@ pub fn read_scenes(path: &Path, opts: &ReadOptions<'_>) -> Result<ReadOutcome, S
     read_text(text, path, opts)
 }
 
-/// [`read_scenes`] on text already in memory; `path` is used for messages and layout
-/// detection only.
+/// [`read_scenes`] on text already in memory; `path` is used for messages, layout
+/// detection and to find the semantic maps the scenes reference.
 pub fn read_scenes_from_str(
     text: &str,
     path: &Path,

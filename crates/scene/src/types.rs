@@ -128,6 +128,9 @@ pub struct Scene {
     /// Ground truth only: path of a 196 × 200 PNG visibility mask (nonzero = visible),
     /// relative to the directory of the file the scene was read from (or absolute).
     pub visibility: Option<String>,
+    /// Predictions only: the refined semantic map (a PNG beside the file, see
+    /// [`crate::semantic`]); `None` when the prediction has none.
+    pub semantic: Option<crate::semantic::SemanticRef>,
 }
 
 impl Scene {
@@ -138,6 +141,7 @@ impl Scene {
             lanes: LaneGraph::default(),
             objects: Vec::new(),
             visibility: None,
+            semantic: None,
         }
     }
 

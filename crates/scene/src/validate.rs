@@ -5,6 +5,7 @@ use std::f64::consts::PI;
 
 use crate::error::{Violation, num};
 use crate::read::{ReadOptions, SceneKind};
+use crate::semantic::SemanticRef;
 use crate::types::{ClassList, Scene};
 
 /// Which rules apply: the kind-specific ones only with a kind, the class check only with a
@@ -38,7 +39,9 @@ pub(crate) struct Note {
 /// existing lanes, no self-edges, no duplicates (a warning in predictions); the
 /// association (predictions only) is N × N with entries in [0, 1]; classes known; object
 /// length and width > 0 (a width above the length is fine and kept); yaw in [0, pi);
-/// `visibility` non-empty (ground truth; ignored with a warning in predictions).
+/// `visibility` non-empty (ground truth; ignored with a warning in predictions);
+/// `semantic` (predictions only) with a non-empty path and known, distinct classes (its PNG
+/// is checked by the reader, which knows the file's directory).
 /// Token uniqueness is a property of a file and is checked by [`crate::read_scenes`].
 pub fn validate(scene: &Scene, opts: &ReadOptions<'_>) -> Result<Vec<String>, Violation> {
     let mut notes = Vec::new();
@@ -180,14 +183,9 @@ pub(crate) fn check(
         if let Some(classes) = rules.classes
             && classes.index_of(&o.class).is_none()
         {
-            let known = if classes.is_empty() {
-                "the class list is empty".to_owned()
-            } else {
-                format!("known: {}", classes.names().join(", "))
-            };
             return Err(Violation::new(
                 format!("objects[{i}].class"),
-                format!("unknown class {:?} ({known})", o.class),
+                unknown_class(classes, &o.class),
             ));
         }
         for (c, &x) in o.center.iter().enumerate() {
@@ -223,6 +221,59 @@ pub(crate) fn check(
             return Err(Violation::new(
                 "visibility",
                 "expected a non-empty path of a PNG mask",
+            ));
+        }
+    }
+    if let Some(m) = &scene.semantic {
+        check_semantic(m, rules)?;
+    }
+    Ok(())
+}
+
+/// `unknown class "tram" (known: car, bus)`.
+fn unknown_class(classes: &ClassList, name: &str) -> String {
+    let known = if classes.is_empty() {
+        "the class list is empty".to_owned()
+    } else {
+        format!("known: {}", classes.names().join(", "))
+    };
+    format!("unknown class {name:?} ({known})")
+}
+
+/// The semantic map reference: predictions only, a non-empty path, at least one class,
+/// known classes (with a class list), none twice.
+fn check_semantic(m: &SemanticRef, rules: Rules<'_>) -> Result<(), Violation> {
+    if rules.kind == Some(SceneKind::GroundTruth) {
+        return Err(Violation::new(
+            "semantic",
+            "unexpected semantic map: it belongs to predictions (the refinement net's output)",
+        ));
+    }
+    if m.path.is_empty() {
+        return Err(Violation::new(
+            "semantic.path",
+            "expected a non-empty path of a PNG",
+        ));
+    }
+    if m.classes.is_empty() {
+        return Err(Violation::new(
+            "semantic.classes",
+            "expected at least one class (one per plane of the PNG)",
+        ));
+    }
+    for (i, name) in m.classes.iter().enumerate() {
+        if let Some(list) = rules.classes
+            && list.index_of(name).is_none()
+        {
+            return Err(Violation::new(
+                format!("semantic.classes[{i}]"),
+                unknown_class(list, name),
+            ));
+        }
+        if let Some(first) = m.classes[..i].iter().position(|n| n == name) {
+            return Err(Violation::new(
+                format!("semantic.classes[{i}]"),
+                format!("class {name:?} appears twice (first at semantic.classes[{first}])"),
             ));
         }
     }
@@ -313,6 +364,7 @@ mod tests {
                 score: None,
             }],
             visibility: Some("m.png".into()),
+            semantic: None,
         }
     }
 

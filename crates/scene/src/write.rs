@@ -12,7 +12,7 @@ use crate::types::{Centerline, Object, Scene};
 use crate::validate::{Rules, check};
 
 /// Canonical form: keys in the order of the format description, `lanes`, `edges` and
-/// `objects` always present, `association`, `score` and `visibility` only when `Some`.
+/// `objects` always present, `association`, `score`, `visibility` and `semantic` only when `Some`.
 impl Serialize for Scene {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let mut m = s.serialize_map(None)?;
@@ -31,6 +31,20 @@ impl Serialize for Scene {
         m.serialize_entry("objects", &self.objects)?;
         if let Some(v) = &self.visibility {
             m.serialize_entry("visibility", v)?;
+        }
+        if let Some(r) = &self.semantic {
+            #[derive(serde::Serialize)]
+            struct Semantic<'a> {
+                path: &'a str,
+                classes: &'a [String],
+            }
+            m.serialize_entry(
+                "semantic",
+                &Semantic {
+                    path: &r.path,
+                    classes: &r.classes,
+                },
+            )?;
         }
         m.end()
     }

@@ -119,7 +119,7 @@ fn arrays_of_scenes_name_element_and_line() {
     assert_eq!(
         o.warnings,
         vec![
-            "pred.json:1: [1].x: unknown field, ignored (known: token, lanes, edges, association, objects)"
+            "pred.json:1: [1].x: unknown field, ignored (known: token, lanes, edges, association, objects, semantic)"
         ]
     );
 }

@@ -401,7 +401,7 @@ fn unknown_fields_warn_in_predictions_once_per_field() {
     assert_eq!(
         o.warnings,
         vec![
-            "pred.jsonl:1: conf: unknown field, ignored (known: token, lanes, edges, association, objects); 2 occurrences in this file",
+            "pred.jsonl:1: conf: unknown field, ignored (known: token, lanes, edges, association, objects, semantic); 2 occurrences in this file",
             "pred.jsonl:1: lanes[0].c: unknown field, ignored (known: points, score); 2 occurrences in this file",
             "pred.jsonl:3: objects[0].id: unknown field, ignored (known: class, center, length, width, yaw, score)",
         ]

@@ -39,6 +39,7 @@ fn example(scored: bool) -> Scene {
             score: s(0.8),
         }],
         visibility: (!scored).then(|| "masks/abc.png".to_owned()),
+        semantic: None,
     }
 }
 
@@ -251,6 +252,7 @@ fn arb_scene(scored: bool) -> impl Strategy<Value = Scene> {
                         })
                         .collect(),
                     visibility: None,
+                    semantic: None,
                 }
             },
         )

@@ -625,6 +625,7 @@ impl Av2Log {
                 },
                 objects,
                 visibility: None,
+                semantic: None,
             },
             visibility: fov,
             lane_ids: kept.iter().map(|&li| self.map.lanes[li].id).collect(),

@@ -68,6 +68,7 @@ mod tests {
             },
             objects: vec![],
             visibility: None,
+            semantic: None,
         }
     }
 

@@ -36,6 +36,7 @@ fn scene(token: &str, xs: &[f64], car: bool) -> Scene {
             vec![]
         },
         visibility: None,
+        semantic: None,
     }
 }
 
