@@ -14,8 +14,9 @@ use geom::{Pinhole, Roi};
 use image::RgbImage;
 use image::imageops::FilterType;
 use indicatif::{ProgressBar, ProgressStyle};
+use model::refine::{RefineConfig, RefineInput, RefineNet};
 use model::{PostProcess, SampleCamera, StsuInput};
-use scene::Scene;
+use scene::{Scene, SemanticMap, SemanticRef};
 use viz::{BevStyle, Ground, OverlayStyle, Selection, caption, caption_rgba, draw_bev};
 
 pub const EXAMPLES: &str = "\
@@ -35,6 +36,14 @@ size are resized (bilinear) to the model's input size, the intrinsics scaled ali
 --viz DIR writes DIR/<token>.png: the camera image with the predicted lanes and objects
 projected onto it, beside the predicted BEV (lanes with score > 0.3, objects with score
 >= 0.3; green dots mark where a centerline starts, red dots where it ends).
+
+The refinement net (trained by `bevgraph train --stage refine` into RUN/refine/last) runs
+when the checkpoint has one: CHECKPOINT/refine.json + refine.bpk, or RUN/refine/last for a
+checkpoint RUN/best or RUN/last; --refine DIR names one, --no-refine turns it off. Its
+semantic map of each sample is written to OUT.semantic/<token>.png (for --out OUT.jsonl:
+16-bit grey, one 196 x 200 plane per class, stacked) and referenced from the scene's
+\"semantic\" field; `bevgraph eval` scores it beside the raw boxes. --engine ort runs the
+main network only: no semantic maps (a note on stderr).
 
 --calib FILE gives each image its own camera. FILE is JSON, an object from image name to
 entry, or JSON Lines (.jsonl), one entry per line with its image name in \"image\":
@@ -108,9 +117,124 @@ pub struct PredictArgs {
     /// Predict at most the first N images.
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
+    /// The refinement net's checkpoint (refine.json + refine.bpk; default: the one of the
+    /// checkpoint, see below).
+    #[arg(long, value_name = "DIR", conflicts_with = "no_refine")]
+    pub refine: Option<PathBuf>,
+    /// Do not run the refinement net even when the checkpoint has one.
+    #[arg(long)]
+    pub no_refine: bool,
     /// The inference engine and its options.
     #[command(flatten)]
     pub engine: crate::predict_engine::EngineArgs,
+}
+
+/// The refinement net of a prediction, and where its maps go.
+struct Refiner {
+    net: RefineNet,
+    cfg: RefineConfig,
+    /// The model's classes: the planes of every map.
+    classes: Vec<String>,
+    /// `OUT.semantic`, and its name relative to the directory of `OUT`.
+    dir: PathBuf,
+    rel: String,
+}
+
+/// The refine checkpoint that goes with `checkpoint`: the directory itself, or
+/// `RUN/refine/last` for `RUN/<name>` (where `bevgraph train --stage refine` writes it).
+fn default_refine_dir(checkpoint: &Path) -> Option<PathBuf> {
+    if model::refine::exists(checkpoint) {
+        return Some(checkpoint.to_path_buf());
+    }
+    let run = checkpoint.parent()?;
+    let dir = run.join(train::refine::REFINE_DIR).join(train::run::LAST);
+    model::refine::exists(&dir).then_some(dir)
+}
+
+/// The directory `OUT.semantic` beside `--out OUT.jsonl` (the file name without its
+/// extension) and that name, which the scenes' references start with.
+fn semantic_dir(out: &Path) -> (PathBuf, String) {
+    let stem = out
+        .file_stem()
+        .map_or_else(|| "pred".to_owned(), |s| s.to_string_lossy().into_owned());
+    let rel = format!("{stem}.semantic");
+    let dir = out.parent().unwrap_or(Path::new("")).join(&rel);
+    (dir, rel)
+}
+
+/// Loads the refinement net `a` asks for, if any; `None` (with a note) for the ORT engine.
+fn load_refiner(
+    a: &PredictArgs,
+    model_cfg: &model::StsuConfig,
+    burn_engine: bool,
+    device: &Device,
+) -> Result<Option<Refiner>> {
+    if a.no_refine {
+        return Ok(None);
+    }
+    let Some(dir) = a
+        .refine
+        .clone()
+        .or_else(|| default_refine_dir(&a.checkpoint))
+    else {
+        return Ok(None);
+    };
+    if !burn_engine {
+        eprintln!(
+            "note: --engine ort runs the main network only (the refinement net {} is not exported): no semantic maps written",
+            dir.display()
+        );
+        return Ok(None);
+    }
+    let (net, cfg) = model::refine::load(&dir, device)
+        .with_context(|| format!("loading the refinement net {}", dir.display()))?;
+    cfg.check_fits(model_cfg).map_err(|m| {
+        anyhow::anyhow!(
+            "{}: the refinement net does not fit the checkpoint {}: {m}",
+            dir.display(),
+            a.checkpoint.display()
+        )
+    })?;
+    if cfg.grid() != scene::semantic::GRID {
+        bail!(
+            "{}: the refinement net's grid is {:?}, semantic maps are {:?}",
+            dir.display(),
+            cfg.grid(),
+            scene::semantic::GRID
+        );
+    }
+    eprintln!(
+        "refine: {} (semantic maps; --no-refine turns it off)",
+        dir.display()
+    );
+    let (out_dir, rel) = semantic_dir(&a.out);
+    Ok(Some(Refiner {
+        net: net.valid(),
+        cfg,
+        classes: model_cfg.classes.clone(),
+        dir: out_dir,
+        rel,
+    }))
+}
+
+impl Refiner {
+    /// Writes the map of sample `b` of `probs` (`[B, C + 1, R, K]`, host) as
+    /// `OUT.semantic/<name>.png` and references it from `scene`.
+    fn write(&self, probs: &[f32], b: usize, scene: &mut Scene, name: &str) -> Result<()> {
+        let plane = self.cfg.grid()[0] * self.cfg.grid()[1];
+        let c = self.classes.len();
+        let start = b * (c + 1) * plane;
+        let map =
+            SemanticMap::from_probabilities(self.classes.clone(), &probs[start..start + c * plane])
+                .with_context(|| format!("sample {:?}", scene.token))?;
+        let file = format!("{name}.png");
+        map.write(&self.dir.join(&file))?;
+        scene.semantic = Some(SemanticRef {
+            path: format!("{}/{file}", self.rel),
+            classes: self.classes.clone(),
+        });
+        Ok(())
+    }
 }
 
 /// The value of `--camera`: intrinsics at the image's own size and the camera height.
@@ -173,6 +297,8 @@ pub fn run(a: &PredictArgs) -> Result<()> {
     let (net, cfg) = model::checkpoint::load(&a.checkpoint, &device)
         .with_context(|| format!("loading the checkpoint {}", a.checkpoint.display()))?;
     let mut engine = crate::predict_engine::Engine::new(&a.engine, net.valid(), &cfg)?;
+    let burn_engine = matches!(engine, crate::predict_engine::Engine::Burn(_));
+    let refiner = load_refiner(a, &cfg, burn_engine, &device)?;
     let post = cfg
         .postprocess()
         .with_context(|| format!("the config of the checkpoint {}", a.checkpoint.display()))?;
@@ -209,10 +335,24 @@ pub fn run(a: &PredictArgs) -> Result<()> {
     let t0 = Instant::now();
     let mut scenes = Vec::with_capacity(jobs.len());
     let mut viz_names = HashSet::new();
+    let mut map_names = HashSet::new();
     let batch = usize::try_from(a.batch).unwrap_or(usize::MAX);
     let result: Result<()> = (|| {
         for chunk in jobs.chunks_mut(batch) {
-            let (out, images) = predict_batch(&mut engine, &cfg.input_size, chunk, &device, &post)?;
+            let (mut out, images, probs) = predict_batch(
+                &mut engine,
+                refiner.as_ref(),
+                &cfg.input_size,
+                chunk,
+                &device,
+                &post,
+            )?;
+            if let (Some(r), Some(probs)) = (&refiner, &probs) {
+                for (b, scene) in out.iter_mut().enumerate() {
+                    let name = unique_stem(&mut map_names, &scene.token);
+                    r.write(probs, b, scene, &name)?;
+                }
+            }
             if let Some(dir) = &a.viz {
                 for ((job, scene), img) in chunk.iter().zip(&out).zip(images) {
                     write_picture(dir, job, scene, img, &roi, &mut viz_names)?;
@@ -236,6 +376,13 @@ pub fn run(a: &PredictArgs) -> Result<()> {
         scenes.len() as f64 / secs.max(1e-9),
         a.batch
     );
+    if let Some(r) = &refiner {
+        crate::outln!(
+            "wrote {} semantic maps to {}",
+            scenes.len(),
+            r.dir.display()
+        );
+    }
     if let Some(dir) = &a.viz {
         crate::outln!("wrote {} pictures to {}", scenes.len(), dir.display());
     }
@@ -592,11 +739,12 @@ fn camera_for(job: &Job, w: u32, h: u32) -> Pinhole {
 /// (for the pictures).
 fn predict_batch(
     engine: &mut crate::predict_engine::Engine,
+    refiner: Option<&Refiner>,
     input_size: &[usize; 2],
     jobs: &mut [Job],
     device: &Device,
     post: &PostProcess,
-) -> Result<(Vec<Scene>, Vec<RgbImage>)> {
+) -> Result<(Vec<Scene>, Vec<RgbImage>, Option<Vec<f32>>)> {
     let [h, w] = *input_size;
     let (hu, wu) = (
         u32::try_from(h).context("input height")?,
@@ -627,9 +775,37 @@ fn predict_batch(
         originals.push(img);
     }
     let images = Tensor::<4>::from_data(TensorData::new(pixels, [jobs.len(), 3, h, w]), device);
-    let output = engine.forward(StsuInput::new(images, &cameras), device)?;
+    let input = StsuInput::new(images, &cameras);
+    let (output, probs) = match (&*engine, refiner) {
+        (crate::predict_engine::Engine::Burn(net), Some(r)) => {
+            let (output, maps) = net.forward_with_features(input.clone());
+            let probs =
+                r.net
+                    .probabilities(RefineInput::new(&r.cfg, &output.objects, &maps, &input));
+            let probs = probs
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .map_err(|e| anyhow::anyhow!("reading the semantic maps: {e:?}"))?;
+            (output, Some(probs))
+        }
+        _ => (engine.forward(input, device)?, None),
+    };
     let tokens: Vec<&str> = jobs.iter().map(|j| j.token.as_str()).collect();
-    Ok((post.forward(&output, &tokens), originals))
+    Ok((post.forward(&output, &tokens), originals, probs))
+}
+
+/// A file stem for `token` ([`crate::viz_cmd::file_stem`]) not yet in `names`: `-1`, `-2`,
+/// ... appended when two tokens sanitise alike.
+fn unique_stem(names: &mut HashSet<String>, token: &str) -> String {
+    let stem = crate::viz_cmd::file_stem(token);
+    let mut name = stem.clone();
+    let mut k = 1;
+    while !names.insert(name.clone()) {
+        name = format!("{stem}-{k}");
+        k += 1;
+    }
+    name
 }
 
 /// Writes `DIR/<token>.png`: the image with `scene` projected, beside the predicted BEV.
@@ -655,12 +831,7 @@ fn write_picture(
     let mut bev = draw_bev(scene, roi, &bev_style);
     caption_rgba(&mut bev, "pred");
     let picture = viz::side_by_side(&img, &[bev]);
-    let mut name = crate::viz_cmd::file_stem(&job.token);
-    let mut k = 1;
-    while !names.insert(name.clone()) {
-        name = format!("{}-{k}", crate::viz_cmd::file_stem(&job.token));
-        k += 1;
-    }
+    let name = unique_stem(names, &job.token);
     crate::viz_cmd::write_png(&dir.join(format!("{name}.png")), &picture)
 }
 

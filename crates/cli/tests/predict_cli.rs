@@ -5,19 +5,18 @@
 use std::path::Path;
 mod common;
 
-use common::{bevgraph, ok, s};
+use common::{bevgraph, ok, s, tiny_checkpoint};
 
 use burn::prelude::*;
 use model::StsuConfig;
-use scene::{ClassList, ReadOptions};
+use model::refine::RefineConfig;
+use scene::{ClassList, ReadOptions, SemanticMap};
 
-/// A tiny-preset checkpoint (random weights) in `dir`.
-fn tiny_checkpoint(dir: &Path) {
+/// A width-8 refinement net (random weights) for the tiny preset in `dir`.
+fn tiny_refine(dir: &Path, cfg: &RefineConfig) {
     let device = Device::flex();
-    device.seed(3);
-    let cfg = StsuConfig::tiny();
-    let net = cfg.init(&device);
-    model::checkpoint::save(dir, &net, &cfg).expect("save the checkpoint");
+    device.seed(5);
+    model::refine::save(dir, &cfg.init(&device), cfg).expect("save the refinement net");
 }
 
 /// A 2-sample synthetic dataset in `dir`.
@@ -356,4 +355,81 @@ fn calib_file_gives_each_image_its_camera() {
         s(&other),
     ]);
     assert_eq!(run.status.code(), Some(2));
+}
+
+#[test]
+fn the_refinement_net_writes_semantic_maps() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    // The layout of `bevgraph train --stage refine`: RUN/best and RUN/refine/last.
+    let (run, ds) = (tmp.path().join("run"), tmp.path().join("ds"));
+    let ck = run.join("best");
+    tiny_checkpoint(&ck);
+    let refine_cfg = RefineConfig::tiny().with_min_score(0.0);
+    tiny_refine(&run.join("refine/last"), &refine_cfg);
+    synth(&ds);
+    let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
+    let predict = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "predict",
+            "--checkpoint",
+            s(&ck),
+            "--dataset",
+            s(&ds),
+            "--split",
+            "all",
+            "--out",
+            s(out),
+        ];
+        args.extend_from_slice(extra);
+        bevgraph(&args)
+    };
+    let pred = tmp.path().join("pred.jsonl");
+    let out = ok(predict(&pred, &[]));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("refine/last (semantic maps"), "{stderr}");
+    let read = scene::read_scenes(&pred, &ReadOptions::prediction(&dataset.classes))
+        .expect("valid prediction scenes, maps included");
+    assert_eq!(read.scenes.len(), 2);
+    let plane = 196 * 200;
+    for sc in &read.scenes {
+        let r = sc.semantic.as_ref().expect("a semantic map");
+        assert_eq!(r.path, format!("pred.semantic/{}.png", sc.token));
+        assert_eq!(r.classes, StsuConfig::tiny().classes);
+        let map = SemanticMap::read(r, &pred).expect("decode the map");
+        // C planes of a softmax over C + 1 classes: per cell they sum to at most 1.
+        for cell in 0..plane {
+            let sum: f64 = (0..r.classes.len())
+                .map(|k| SemanticMap::probability(map.plane(k).expect("plane")[cell]))
+                .sum();
+            assert!(sum <= 1.0 + 1e-4, "cell {cell}: {sum}");
+        }
+        assert!(map.plane(0).expect("plane").iter().any(|&v| v > 0));
+    }
+
+    // --no-refine: no maps.
+    let plain = tmp.path().join("plain.jsonl");
+    ok(predict(&plain, &["--no-refine"]));
+    let read = scene::read_scenes(&plain, &ReadOptions::prediction(&dataset.classes))
+        .expect("valid prediction scenes");
+    assert!(read.scenes.iter().all(|s| s.semantic.is_none()));
+    assert!(!tmp.path().join("plain.semantic").exists());
+
+    // --refine DIR with a net of another network: the error names both.
+    let other = tmp.path().join("other-refine");
+    tiny_refine(
+        &other,
+        &RefineConfig {
+            num_classes: 3,
+            ..refine_cfg.clone()
+        },
+    );
+    let bad = predict(&tmp.path().join("bad.jsonl"), &["--refine", s(&other)]);
+    assert_eq!(bad.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        stderr.contains("other-refine: the refinement net does not fit the checkpoint")
+            && stderr.contains("num_classes is 3, the network's is 6"),
+        "{stderr}"
+    );
+    assert!(!tmp.path().join("bad.jsonl").exists());
 }

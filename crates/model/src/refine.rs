@@ -142,6 +142,38 @@ impl RefineConfig {
         .with_resolution(pp.resolution)
     }
 
+    /// Whether this net can refine the outputs of `model`: the same classes, feature and
+    /// skip channels, region and resolution as [`RefineConfig::for_model`] gives.
+    ///
+    /// # Errors
+    /// A message naming the first setting that differs and both values.
+    pub fn check_fits(&self, model: &StsuConfig) -> Result<(), String> {
+        let want = Self::for_model(model);
+        let pairs = [
+            ("num_classes", self.num_classes, want.num_classes),
+            (
+                "feature_channels",
+                self.feature_channels,
+                want.feature_channels,
+            ),
+            ("skip_channels", self.skip_channels, want.skip_channels),
+        ];
+        for (name, have, need) in pairs {
+            if have != need {
+                return Err(format!(
+                    "{name} is {have}, the network's is {need} (trained for another network)"
+                ));
+            }
+        }
+        if self.roi != want.roi || self.resolution != want.resolution {
+            return Err(format!(
+                "region {:?} at {} m, the network's is {:?} at {} m",
+                self.roi, self.resolution, want.roi, want.resolution
+            ));
+        }
+        Ok(())
+    }
+
     /// A net small enough for unit tests: for [`StsuConfig::tiny`], width 8.
     pub fn tiny() -> Self {
         Self::for_model(&StsuConfig::tiny()).with_hidden(8)
@@ -711,6 +743,15 @@ mod tests {
         let bad = RefineConfig::tiny().with_roi([-25.0, 25.25, 1.0, 50.0]);
         assert!(
             matches!(bad.validate(), Err(ConfigError::Invalid(m)) if m.contains("multiple of 4"))
+        );
+        assert_eq!(RefineConfig::tiny().check_fits(&StsuConfig::tiny()), Ok(()));
+        let other = RefineConfig {
+            num_classes: 3,
+            ..RefineConfig::tiny()
+        };
+        assert_eq!(
+            other.check_fits(&StsuConfig::tiny()),
+            Err("num_classes is 3, the network's is 6 (trained for another network)".into())
         );
         let bad = RefineConfig::tiny().with_min_score(1.5);
         assert!(matches!(bad.validate(), Err(ConfigError::Invalid(m)) if m.contains("min_score")));
