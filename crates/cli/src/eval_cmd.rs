@@ -117,24 +117,30 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         allow_missing: args.allow_missing,
         threads: args.threads,
     };
-    let report = match eval::evaluate(&gt, &pred, &visibility, &protocol, &opts) {
-        Ok(r) => r,
-        // Name the prediction file's line, which the library does not know.
-        Err(eval::EvalError::UnknownToken { token, index }) => bail!(
-            "{}:{}: token: {token:?} is not in the ground truth {}",
-            args.pred.display(),
-            pred_read.lines.get(index).copied().unwrap_or(index + 1),
-            args.gt.display()
-        ),
-        Err(e) => {
-            let context = format!(
-                "evaluating {} against {}",
-                args.pred.display(),
-                args.gt.display()
-            );
-            return Err(e).context(context);
-        }
+    // The refined semantic maps the predictions reference, relative to their file.
+    let maps = eval::MapSource {
+        predictions: &args.pred,
+        lines: &pred_read.lines,
     };
+    let report =
+        match eval::evaluate_with_maps(&gt, &pred, &visibility, Some(maps), &protocol, &opts) {
+            Ok(r) => r,
+            // Name the prediction file's line, which the library does not know.
+            Err(eval::EvalError::UnknownToken { token, index }) => bail!(
+                "{}:{}: token: {token:?} is not in the ground truth {}",
+                args.pred.display(),
+                pred_read.lines.get(index).copied().unwrap_or(index + 1),
+                args.gt.display()
+            ),
+            Err(e) => {
+                let context = format!(
+                    "evaluating {} against {}",
+                    args.pred.display(),
+                    args.gt.display()
+                );
+                return Err(e).context(context);
+            }
+        };
     if !args.quiet {
         crate::out!("{report}");
     }

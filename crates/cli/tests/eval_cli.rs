@@ -691,3 +691,92 @@ fn the_example_files_exist() {
         assert!(Path::new(EXAMPLES).join(f).is_file(), "{f}");
     }
 }
+
+#[test]
+fn a_refined_semantic_map_is_scored_beside_the_raw_boxes() {
+    let d = Dir::new();
+    let lane = r#"{"points": [[0, 5], [0, 20], [0, 40]]"#;
+    let car = r#"{"class": "car", "center": [0, 25.5], "length": 4, "width": 2, "yaw": 0"#;
+    d.write(
+        "gt.jsonl",
+        &format!("{{\"token\": \"a\", \"lanes\": [{lane}}}], \"objects\": [{car}}}]}}\n"),
+    );
+    // The car plane: 1.0 on the GT box's own cells (as the evaluation rasterises it), 0.9
+    // on as many cells elsewhere; the other planes 0.
+    let mut gt = scene::Scene::new("a");
+    gt.objects = vec![scene::Object {
+        class: "car".into(),
+        center: [0.0, 25.5],
+        length: 4.0,
+        width: 2.0,
+        yaw: 0.0,
+        score: None,
+    }];
+    let protocol = eval::Protocol::stsu_v1();
+    let objects = protocol.objects.as_ref().expect("objects");
+    let roi = geom::Roi::default();
+    let cells = &eval::input::object_sample(&roi, objects, &gt, None, None).gt[0].cells;
+    let n = cells.area();
+    assert_eq!(n, 17 * 9);
+    let plane = 196 * 200;
+    let classes: Vec<String> = objects.classes.clone();
+    let mut probs = vec![0.0f32; classes.len() * plane];
+    for (row, c0, c1) in cells.iter() {
+        for c in c0..=c1 {
+            probs[row as usize * 200 + c as usize] = 1.0;
+        }
+    }
+    for i in 0..n {
+        probs[10 * 200 + i] = 0.9; // rows 10.., far from the box (rows 94..=102)
+    }
+    scene::SemanticMap::from_probabilities(classes.clone(), &probs)
+        .expect("valid map")
+        .write(&d.path("pred.semantic/a.png"))
+        .expect("write the map");
+    let names = classes
+        .iter()
+        .map(|c| format!("\"{c}\""))
+        .collect::<Vec<_>>()
+        .join(", ");
+    d.write(
+        "pred.jsonl",
+        &format!(
+            "{{\"token\": \"a\", \"lanes\": [{lane}, \"score\": 0.9}}], \"objects\": [{car}, \"score\": 0.9}}], \"semantic\": {{\"path\": \"pred.semantic/a.png\", \"classes\": [{names}]}}}}\n"
+        ),
+    );
+    let m = d.metrics(&[]);
+    let eps = 1e-4;
+    assert_eq!(f64_at(&m, "/objects/iou/car"), n as f64 / (n as f64 + eps));
+    let refined = n as f64 / (2.0 * n as f64 + eps);
+    assert_eq!(f64_at(&m, "/objects/refined/iou/car"), refined);
+    assert_eq!(f64_at(&m, "/objects/refined/iou/bus"), 0.0);
+    assert_eq!(f64_at(&m, "/objects/refined/miou"), refined / 6.0);
+    assert_eq!(f64_at(&m, "/objects/refined/thresholds/bus"), 0.4);
+    assert_eq!(u64_at(&m, "/objects/refined/samples_with_map"), 1);
+    assert_eq!(u64_at(&m, "/objects/refined/cells/fp/car"), n as u64);
+    let table = d.eval(&[]).ok().stdout;
+    assert!(
+        table.contains(&format!("\nrefined           {:.2}", 100.0 * refined)),
+        "{table}"
+    );
+    assert!(table.contains("1 samples with a map"), "{table}");
+
+    // Without maps, no refined numbers.
+    d.edit(
+        "pred.jsonl",
+        1,
+        ", \"semantic\": {\"path\": \"pred.semantic/a.png\"",
+        ", \"x\": {\"path\": \"pred.semantic/a.png\"",
+    );
+    assert!(d.metrics(&[]).pointer("/objects/refined").is_none());
+
+    // A missing map names the file, the line and the field.
+    d.edit("pred.jsonl", 1, ", \"x\": {", ", \"semantic\": {");
+    std::fs::remove_file(d.path("pred.semantic/a.png")).expect("remove");
+    let err = d.eval(&[]).fails();
+    assert!(
+        err.contains("pred.jsonl:1: semantic.path: cannot open ")
+            && err.contains("pred.semantic/a.png: No such file"),
+        "{err}"
+    );
+}

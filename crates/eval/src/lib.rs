@@ -94,6 +94,37 @@ pub enum EvalError {
     /// The protocol does not have the metrics asked for.
     #[error("{0}")]
     Unsupported(String),
+    /// A prediction's semantic map could not be read.
+    #[error("{0}")]
+    SemanticMap(String),
+}
+
+/// Where the predictions' semantic maps ([`scene::Scene::semantic`]) are found.
+#[derive(Clone, Copy, Debug)]
+pub struct MapSource<'a> {
+    /// The file the predictions were read from: map paths are relative to its directory.
+    pub predictions: &'a std::path::Path,
+    /// The 1-based line of each prediction scene in that file
+    /// ([`scene::ReadOutcome::lines`]), for messages; empty when unknown.
+    pub lines: &'a [usize],
+}
+
+impl MapSource<'_> {
+    /// The map of prediction `j`, if it has one.
+    fn load(&self, pred: &[Scene], j: usize) -> Result<Option<scene::SemanticMap>, EvalError> {
+        let Some(r) = &pred[j].semantic else {
+            return Ok(None);
+        };
+        scene::SemanticMap::read(r, self.predictions)
+            .map(Some)
+            .map_err(|e| {
+                let at = match self.lines.get(j) {
+                    Some(l) => format!("{}:{l}", self.predictions.display()),
+                    None => format!("{} (scene {j})", self.predictions.display()),
+                };
+                EvalError::SemanticMap(format!("{at}: semantic.path: {e}"))
+            })
+    }
 }
 
 /// Options of one evaluation run (not part of the protocol).
@@ -108,10 +139,25 @@ pub struct EvalOptions {
 /// Evaluates predictions against ground truth, paired by token.
 ///
 /// `visibility` is empty (every cell counts) or holds one optional mask per GT scene.
+/// Semantic maps are not scored ([`evaluate_with_maps`] does).
 pub fn evaluate(
     gt: &[Scene],
     pred: &[Scene],
     visibility: &[Option<Mask>],
+    protocol: &Protocol,
+    opts: &EvalOptions,
+) -> Result<Report, EvalError> {
+    evaluate_with_maps(gt, pred, visibility, None, protocol, opts)
+}
+
+/// [`evaluate`], and when `maps` is given and a prediction references a semantic map, the
+/// refined maps' object IoU too ([`objects::RefinedAccumulator`]; the report's
+/// `objects.refined`). Maps are read one sample at a time, by the evaluation threads.
+pub fn evaluate_with_maps(
+    gt: &[Scene],
+    pred: &[Scene],
+    visibility: &[Option<Mask>],
+    maps: Option<MapSource<'_>>,
     protocol: &Protocol,
     opts: &EvalOptions,
 ) -> Result<Report, EvalError> {
@@ -126,7 +172,10 @@ pub fn evaluate(
     let roi = Roi::default();
     let missing = pairs.iter().filter(|p| p.is_none()).count();
     let mut report = match protocol.family {
-        Family::Stsu => evaluate_stsu(&roi, gt, pred, &pairs, visibility, protocol, opts)?,
+        Family::Stsu => {
+            let maps = maps.filter(|_| pred.iter().any(|p| p.semantic.is_some()));
+            evaluate_stsu(&roi, gt, pred, &pairs, visibility, maps, protocol, opts)?
+        }
         Family::Openlane => evaluate_openlane(gt, pred, &pairs, protocol)?,
     };
     report.missing_predictions = missing as u64;
@@ -145,6 +194,20 @@ fn threads(opts: &EvalOptions, work: usize) -> usize {
 struct Partial {
     lanes: lanes::LaneAccumulator,
     objects: Option<objects::ObjectAccumulator>,
+    refined: Option<objects::RefinedAccumulator>,
+}
+
+impl Partial {
+    fn new(protocol: &Protocol, maps: bool) -> Self {
+        let obj_cfg = protocol.objects.as_ref();
+        Partial {
+            lanes: lanes::LaneAccumulator::new(&protocol.lanes),
+            objects: obj_cfg.map(objects::ObjectAccumulator::new),
+            refined: obj_cfg
+                .filter(|_| maps)
+                .map(objects::RefinedAccumulator::new),
+        }
+    }
 }
 
 fn evaluate_stsu(
@@ -153,6 +216,7 @@ fn evaluate_stsu(
     pred: &[Scene],
     pairs: &[Option<usize>],
     visibility: &[Option<Mask>],
+    maps: Option<MapSource<'_>>,
     protocol: &Protocol,
     opts: &EvalOptions,
 ) -> Result<Report, EvalError> {
@@ -162,10 +226,7 @@ fn evaluate_stsu(
     let n_threads = threads(opts, n);
     let chunk = n.div_ceil(n_threads).max(1);
     let run = |range: std::ops::Range<usize>| -> Result<Partial, EvalError> {
-        let mut part = Partial {
-            lanes: lanes::LaneAccumulator::new(lane_cfg),
-            objects: obj_cfg.map(objects::ObjectAccumulator::new),
-        };
+        let mut part = Partial::new(protocol, maps.is_some());
         for i in range {
             let p = pairs[i].map(|j| &pred[j]);
             let sample = input::lane_sample(roi, lane_cfg, &gt[i], p)?;
@@ -177,7 +238,15 @@ fn evaluate_stsu(
             }
             if let (Some(cfg), Some(acc)) = (obj_cfg, part.objects.as_mut()) {
                 let vis = visibility.get(i).cloned().flatten();
-                acc.add(&input::object_sample(roi, cfg, &gt[i], p, vis));
+                let sample = input::object_sample(roi, cfg, &gt[i], p, vis);
+                acc.add(&sample);
+                if let (Some(src), Some(refined)) = (maps, part.refined.as_mut()) {
+                    let map = match pairs[i] {
+                        Some(j) => src.load(pred, j)?,
+                        None => None,
+                    };
+                    refined.add(&sample, map.as_ref());
+                }
             }
         }
         Ok(part)
@@ -194,14 +263,14 @@ fn evaluate_stsu(
             .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
             .collect()
     });
-    let mut total = Partial {
-        lanes: lanes::LaneAccumulator::new(lane_cfg),
-        objects: obj_cfg.map(objects::ObjectAccumulator::new),
-    };
+    let mut total = Partial::new(protocol, maps.is_some());
     for part in parts {
         let part = part?;
         total.lanes.merge(&part.lanes);
         if let (Some(t), Some(p)) = (total.objects.as_mut(), part.objects.as_ref()) {
+            t.merge(p);
+        }
+        if let (Some(t), Some(p)) = (total.refined.as_mut(), part.refined.as_ref()) {
             t.merge(p);
         }
     }
@@ -213,7 +282,11 @@ fn evaluate_stsu(
         missing_predictions: 0,
         lanes: Some(lane_metrics),
         connectivity: Some(connectivity),
-        objects: total.objects.as_ref().map(|o| o.finish()),
+        objects: total.objects.as_ref().map(|o| {
+            let mut m = o.finish();
+            m.refined = total.refined.as_ref().map(|r| r.finish());
+            m
+        }),
         openlane: None,
     })
 }

@@ -4,8 +4,15 @@
 //!
 //! Boxes are rasterised as the reference code does: corners in normalised units times
 //! (200, 196), rounded, filled as a convex polygon ([`geom::rasterise_convex`]).
+//!
+//! The refinement net's semantic map ([`scene::SemanticMap`]) is scored the same way
+//! ([`RefinedAccumulator`]): a cell is class `c` where the map's probability of `c` is
+//! strictly above the protocol's `refine_thresholds[c]` (0.5 for a class without one), and
+//! the IoU against the union of the class's GT boxes is counted over visible cells and
+//! summed over the dataset, with the same [`CellCounts`] as the raw boxes.
 
 use geom::{Mask, Spans};
+use scene::SemanticMap;
 use serde::Serialize;
 
 use crate::protocol::{ObjectProtocol, SurplusEstimates};
@@ -34,13 +41,89 @@ pub struct ObjectSample {
     pub cols: usize,
 }
 
+/// Cell confusion counts per class over visible cells, summed over samples: the
+/// semantic IoU of boxes and of semantic maps.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct CellCounts {
+    /// Cells in the GT and predicted, per class.
+    pub tp: Vec<u64>,
+    /// Cells predicted but not in the GT.
+    pub fp: Vec<u64>,
+    /// Cells in the GT but not predicted.
+    pub fn_: Vec<u64>,
+}
+
+impl CellCounts {
+    /// Zero counts for `n` classes.
+    pub fn new(n: usize) -> Self {
+        CellCounts {
+            tp: vec![0; n],
+            fp: vec![0; n],
+            fn_: vec![0; n],
+        }
+    }
+
+    /// Adds class `class` of sample `s`: the GT is the union of its boxes of that class, the
+    /// estimate every cell `i` (row-major, `row * cols + col`) where `predicted(i)` holds;
+    /// cells outside `s.visible` are not counted. `s.pred` is not read.
+    pub fn add_dense(&mut self, class: usize, s: &ObjectSample, predicted: impl Fn(usize) -> bool) {
+        let cols = s.cols;
+        let mut gt = vec![false; s.rows * cols];
+        for o in s.gt.iter().filter(|o| o.class == class) {
+            for (row, c0, c1) in o.cells.iter() {
+                let base = row as usize * cols;
+                gt[base + c0 as usize..=base + c1 as usize].fill(true);
+            }
+        }
+        let (mut tp, mut fp, mut fn_) = (0u64, 0u64, 0u64);
+        for (i, &g) in gt.iter().enumerate() {
+            if s.visible
+                .as_ref()
+                .is_some_and(|m| !m.get(i / cols, i % cols))
+            {
+                continue;
+            }
+            match (g, predicted(i)) {
+                (true, true) => tp += 1,
+                (false, true) => fp += 1,
+                (true, false) => fn_ += 1,
+                (false, false) => {}
+            }
+        }
+        self.tp[class] += tp;
+        self.fp[class] += fp;
+        self.fn_[class] += fn_;
+    }
+
+    /// Adds another's counts.
+    pub fn merge(&mut self, o: &CellCounts) {
+        for (a, b) in [
+            (&mut self.tp, &o.tp),
+            (&mut self.fp, &o.fp),
+            (&mut self.fn_, &o.fn_),
+        ] {
+            a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+        }
+    }
+
+    /// `tp / (tp + fp + fn + epsilon)` per class, and their mean (0 without classes).
+    pub fn iou(&self, epsilon: f64) -> (Vec<f64>, f64) {
+        let iou: Vec<f64> = (0..self.tp.len())
+            .map(|c| {
+                let tp = self.tp[c] as f64;
+                tp / (tp + self.fp[c] as f64 + self.fn_[c] as f64 + epsilon)
+            })
+            .collect();
+        let mean = iou.iter().sum::<f64>() / iou.len().max(1) as f64;
+        (iou, mean)
+    }
+}
+
 /// Accumulates the object metrics over a dataset.
 #[derive(Clone, Debug)]
 pub struct ObjectAccumulator {
     cfg: ObjectProtocol,
-    seg_tp: Vec<u64>,
-    seg_fp: Vec<u64>,
-    seg_fn: Vec<u64>,
+    seg: CellCounts,
     /// `[threshold][class]`
     inst_tp: Vec<Vec<u64>>,
     inst_fp: Vec<Vec<u64>>,
@@ -58,9 +141,7 @@ impl ObjectAccumulator {
         let t = cfg.iou_thresholds.len();
         ObjectAccumulator {
             cfg: cfg.clone(),
-            seg_tp: vec![0; c],
-            seg_fp: vec![0; c],
-            seg_fn: vec![0; c],
+            seg: CellCounts::new(c),
             inst_tp: vec![vec![0; c]; t],
             inst_fp: vec![vec![0; c]; t],
             inst_fn: vec![vec![0; c]; t],
@@ -92,9 +173,9 @@ impl ObjectAccumulator {
 
             // Semantic IoU over visible cells: union of the class's boxes.
             let (tp, fp, fn_) = union_confusion(&mut self.scratch, s, &gt, &est);
-            self.seg_tp[cl] += tp;
-            self.seg_fp[cl] += fp;
-            self.seg_fn[cl] += fn_;
+            self.seg.tp[cl] += tp;
+            self.seg.fp[cl] += fp;
+            self.seg.fn_[cl] += fn_;
         }
     }
 
@@ -156,9 +237,7 @@ impl ObjectAccumulator {
     /// Adds another accumulator's counts (for parallel evaluation).
     pub fn merge(&mut self, o: &ObjectAccumulator) {
         let add = |a: &mut Vec<u64>, b: &Vec<u64>| a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
-        add(&mut self.seg_tp, &o.seg_tp);
-        add(&mut self.seg_fp, &o.seg_fp);
-        add(&mut self.seg_fn, &o.seg_fn);
+        self.seg.merge(&o.seg);
         add(&mut self.gt_objects, &o.gt_objects);
         add(&mut self.pred_objects, &o.pred_objects);
         for t in 0..self.inst_tp.len() {
@@ -173,13 +252,7 @@ impl ObjectAccumulator {
         let eps = self.cfg.epsilon;
         let ieps = self.cfg.instance_epsilon;
         let n_class = self.cfg.classes.len();
-        let iou: Vec<f64> = (0..n_class)
-            .map(|c| {
-                let tp = self.seg_tp[c] as f64;
-                tp / (tp + self.seg_fp[c] as f64 + self.seg_fn[c] as f64 + eps)
-            })
-            .collect();
-        let miou = iou.iter().sum::<f64>() / n_class as f64;
+        let (iou, miou) = self.seg.iou(eps);
         let per_class = (0..n_class)
             .map(|c| {
                 let column = |m: &Vec<Vec<u64>>| m.iter().map(|row| row[c]).collect::<Vec<u64>>();
@@ -210,9 +283,10 @@ impl ObjectAccumulator {
             classes: self.cfg.classes.clone(),
             iou,
             miou,
-            seg_tp: self.seg_tp.clone(),
-            seg_fp: self.seg_fp.clone(),
-            seg_fn: self.seg_fn.clone(),
+            seg_tp: self.seg.tp.clone(),
+            seg_fp: self.seg.fp.clone(),
+            seg_fn: self.seg.fn_.clone(),
+            refined: None,
             instance: InstanceMetrics {
                 thresholds: self.cfg.iou_thresholds.clone(),
                 precision: ratios(&tp, &fp, ieps),
@@ -292,6 +366,92 @@ pub struct ObjectMetrics {
     pub seg_fn: Vec<u64>,
     /// Instance precision / recall.
     pub instance: InstanceMetrics,
+    /// The refined semantic map's IoU, when the predictions carry maps.
+    pub refined: Option<RefinedMetrics>,
+}
+
+/// Accumulates the IoU of the refined semantic maps over a dataset (see the module docs).
+#[derive(Clone, Debug)]
+pub struct RefinedAccumulator {
+    classes: Vec<String>,
+    thresholds: Vec<f64>,
+    epsilon: f64,
+    counts: CellCounts,
+    with_map: u64,
+}
+
+impl RefinedAccumulator {
+    /// An empty accumulator for the scored classes of `cfg` and its `refine_thresholds`
+    /// (0.5 for a class without one).
+    pub fn new(cfg: &ObjectProtocol) -> Self {
+        RefinedAccumulator {
+            classes: cfg.classes.clone(),
+            thresholds: cfg
+                .classes
+                .iter()
+                .map(|c| cfg.refine_thresholds.get(c).copied().unwrap_or(0.5))
+                .collect(),
+            epsilon: cfg.epsilon,
+            counts: CellCounts::new(cfg.classes.len()),
+            with_map: 0,
+        }
+    }
+
+    /// Adds one sample: its GT boxes (`s.gt`, `s.visible`) against `map`, the prediction's
+    /// semantic map. `None` (no map) predicts no cell of any class; a scored class that the
+    /// map has no plane for is predicted nowhere.
+    pub fn add(&mut self, s: &ObjectSample, map: Option<&SemanticMap>) {
+        self.with_map += u64::from(map.is_some());
+        for (c, name) in self.classes.iter().enumerate() {
+            let plane = map.and_then(|m| {
+                let k = m.classes().iter().position(|n| n == name)?;
+                m.plane(k)
+            });
+            let t = self.thresholds[c];
+            match plane {
+                Some(p) => self
+                    .counts
+                    .add_dense(c, s, |i| SemanticMap::probability(p[i]) > t),
+                None => self.counts.add_dense(c, s, |_| false),
+            }
+        }
+    }
+
+    /// Adds another accumulator's counts.
+    pub fn merge(&mut self, o: &RefinedAccumulator) {
+        self.counts.merge(&o.counts);
+        self.with_map += o.with_map;
+    }
+
+    /// Divides once and returns the metrics.
+    pub fn finish(&self) -> RefinedMetrics {
+        let (iou, miou) = self.counts.iou(self.epsilon);
+        RefinedMetrics {
+            classes: self.classes.clone(),
+            thresholds: self.thresholds.clone(),
+            iou,
+            miou,
+            cells: self.counts.clone(),
+            samples_with_map: self.with_map,
+        }
+    }
+}
+
+/// The refined semantic map's IoU per class over visible cells, summed over the dataset.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RefinedMetrics {
+    /// Scored classes, in report order.
+    pub classes: Vec<String>,
+    /// The probability each class must exceed.
+    pub thresholds: Vec<f64>,
+    /// IoU per class.
+    pub iou: Vec<f64>,
+    /// Mean of `iou` over the classes.
+    pub miou: f64,
+    /// Raw cell counts per class.
+    pub cells: CellCounts,
+    /// Scored samples whose prediction had a map (the others predicted nothing).
+    pub samples_with_map: u64,
 }
 
 /// Instance precision / recall per IoU threshold, pooled over classes and per class.
@@ -569,5 +729,127 @@ mod tests {
         y.add(&b);
         x.merge(&y);
         assert_eq!(x.finish(), one_pass);
+    }
+
+    /// `(row, col, probability)` cells of one plane.
+    type Cells<'a> = &'a [(usize, usize, f32)];
+
+    /// A map of the stsu-v1 classes (plus one it does not score) with the given values.
+    fn semantic_map(planes: &[(&str, Cells<'_>)]) -> SemanticMap {
+        let n = ROWS * COLS;
+        let mut probs = vec![0.0f32; planes.len() * n];
+        for (k, (_, cells)) in planes.iter().enumerate() {
+            for &(r, c, p) in *cells {
+                probs[k * n + r * COLS + c] = p;
+            }
+        }
+        let names = planes.iter().map(|(n, _)| (*n).to_owned()).collect();
+        SemanticMap::from_probabilities(names, &probs).expect("valid map")
+    }
+
+    #[test]
+    fn a_refined_map_is_scored_at_the_per_class_thresholds() {
+        let cfg = cfg();
+        // car threshold 0.5, bus 0.4 (stsu-v1, the reference code's).
+        let bus = 2;
+        let gt = vec![car_a(), rect(bus, 100, 50, 109, 53)];
+        // car: the left half of car_a (rows 20..=23, columns 10..=14: 20 cells) at 0.6,
+        // 10 cells outside at 0.9, its right half at 0.45 (below 0.5: not car).
+        let mut car = Vec::new();
+        for r in 20..=23 {
+            car.extend((10..=14).map(|c| (r, c, 0.6)));
+            car.extend((15..=19).map(|c| (r, c, 0.45)));
+        }
+        car.extend((0..10).map(|c| (0, c, 0.9)));
+        // bus: all 40 cells at 0.45 (above 0.4).
+        let bus_cells: Vec<_> = (50..=53)
+            .flat_map(|r| (100..=109).map(move |c| (r, c, 0.45)))
+            .collect();
+        let map = semantic_map(&[("bus", &bus_cells), ("car", &car), ("trailer", &[])]);
+        let mut acc = RefinedAccumulator::new(&cfg);
+        acc.add(&sample(gt.clone(), vec![]), Some(&map));
+        let m = acc.finish();
+        assert_eq!(m.thresholds, vec![0.5, 0.5, 0.4, 0.5, 0.4, 0.4]);
+        assert_eq!(
+            (m.cells.tp[CAR], m.cells.fp[CAR], m.cells.fn_[CAR]),
+            (20, 10, 20)
+        );
+        assert_eq!(
+            (m.cells.tp[bus], m.cells.fp[bus], m.cells.fn_[bus]),
+            (40, 0, 0)
+        );
+        assert_eq!(m.iou[CAR], 20.0 / (50.0 + EPS));
+        assert_eq!(m.iou[bus], 40.0 / (40.0 + EPS));
+        assert_eq!(m.miou, (m.iou[CAR] + m.iou[bus]) / 6.0);
+        assert_eq!(m.samples_with_map, 1);
+
+        // A sample without a map predicts nothing; visibility restricts the cells.
+        let mut acc = RefinedAccumulator::new(&cfg);
+        acc.add(&sample(gt.clone(), vec![]), None);
+        let mut hidden = sample(gt, vec![]);
+        let mut mask = Mask::full(ROWS, COLS);
+        for c in 10..=19 {
+            mask.set(20, c, false); // one row of car_a (10 cells), 5 of them predicted
+        }
+        hidden.visible = Some(mask);
+        let mut other = RefinedAccumulator::new(&cfg);
+        other.add(&hidden, Some(&map));
+        acc.merge(&other);
+        let m = acc.finish();
+        assert_eq!(
+            (m.cells.tp[CAR], m.cells.fp[CAR], m.cells.fn_[CAR]),
+            (15, 10, 40 + 15)
+        );
+        assert_eq!(m.samples_with_map, 1);
+    }
+
+    /// The dense count of [`CellCounts::add_dense`] is the boxes' own semantic count (two
+    /// code paths that must agree): random boxes of every class, with and without a mask.
+    #[test]
+    fn dense_counts_agree_with_the_box_counts() {
+        let cfg = cfg();
+        let mut rng = geom::Rng::new(9);
+        let mut boxes = |n: usize| -> Vec<ObjectCells> {
+            (0..n)
+                .map(|_| {
+                    let c0 = rng.int(0, COLS - 30) as u32;
+                    let r0 = rng.int(0, ROWS - 20) as u32;
+                    let (w, h) = (rng.int(0, 29) as u32, rng.int(0, 19) as u32);
+                    rect(rng.int(0, 5), c0, r0, c0 + w, r0 + h)
+                })
+                .collect()
+        };
+        let mut acc = ObjectAccumulator::new(&cfg);
+        let mut dense = CellCounts::new(cfg.classes.len());
+        for k in 0..6 {
+            let gt = boxes(8);
+            let mut pred = boxes(8);
+            pred.extend(gt.iter().take(3).cloned());
+            let mut s = sample(gt, pred);
+            if k % 2 == 0 {
+                let mut m = Mask::new(ROWS, COLS);
+                for r in 0..ROWS {
+                    for c in 0..COLS {
+                        m.set(r, c, (r + c + k) % 3 != 0);
+                    }
+                }
+                s.visible = Some(m);
+            }
+            acc.add(&s);
+            for class in 0..cfg.classes.len() {
+                let mut predicted = Mask::new(ROWS, COLS);
+                for o in s.pred.iter().filter(|o| o.class == class) {
+                    predicted.fill_spans(&o.cells);
+                }
+                dense.add_dense(class, &s, |i| predicted.get(i / COLS, i % COLS));
+            }
+        }
+        let m = acc.finish();
+        assert_eq!(
+            (&dense.tp, &dense.fp, &dense.fn_),
+            (&m.seg_tp, &m.seg_fp, &m.seg_fn)
+        );
+        assert!(dense.tp.iter().sum::<u64>() > 0 && dense.fp.iter().sum::<u64>() > 0);
+        assert_eq!(dense.iou(cfg.epsilon), (m.iou, m.miou));
     }
 }

@@ -55,7 +55,9 @@ impl Serialize for Report {
     }
 }
 
-/// `{"iou": {CLASS: ..}, "miou", "instance": {..}, "cells": {..}}` with classes in protocol order.
+/// `{"iou": {CLASS: ..}, "miou", "instance": {..}, "cells": {..}}` with classes in protocol
+/// order, and `"refined": {"iou", "miou", "thresholds", "samples_with_map", "cells"}` when
+/// the predictions carry semantic maps.
 struct ObjectsJson<'a>(&'a ObjectMetrics);
 
 struct PerClass<'a, T>(&'a [String], &'a [T]);
@@ -90,6 +92,28 @@ impl Serialize for ObjectsJson<'_> {
             fn_: PerClass(&o.classes, &o.seg_fn),
         };
         m.serialize_entry("cells", &cells)?;
+        if let Some(r) = &o.refined {
+            #[derive(Serialize)]
+            struct Refined<'a> {
+                iou: PerClass<'a, f64>,
+                miou: f64,
+                thresholds: PerClass<'a, f64>,
+                samples_with_map: u64,
+                cells: Cells<'a>,
+            }
+            let refined = Refined {
+                iou: PerClass(&r.classes, &r.iou),
+                miou: r.miou,
+                thresholds: PerClass(&r.classes, &r.thresholds),
+                samples_with_map: r.samples_with_map,
+                cells: Cells {
+                    tp: PerClass(&r.classes, &r.cells.tp),
+                    fp: PerClass(&r.classes, &r.cells.fp),
+                    fn_: PerClass(&r.classes, &r.cells.fn_),
+                },
+            };
+            m.serialize_entry("refined", &refined)?;
+        }
         m.end()
     }
 }
@@ -189,6 +213,19 @@ impl fmt::Display for Report {
                 let _ = write!(out, "{:>11}", pct(*v));
             }
             let _ = writeln!(out, "{:>11}", pct(o.miou));
+            if let Some(r) = &o.refined {
+                // The raw boxes' row above; the refined map's below, labelled.
+                out.push_str("refined     ");
+                for v in &r.iou {
+                    let _ = write!(out, "{:>11}", pct(*v));
+                }
+                let _ = writeln!(out, "{:>11}", pct(r.miou));
+                let _ = writeln!(
+                    out,
+                    "(first row: raw boxes; refined: the semantic map at per-class thresholds, {} samples with a map)",
+                    r.samples_with_map
+                );
+            }
             let i = &o.instance;
             out.push_str("\ninstances (pooled over classes; per class in the JSON)\n            ");
             for t in &i.thresholds {

@@ -602,84 +602,6 @@ pub fn train_refine(
     })
 }
 
-/// Semantic confusion counts per class over visible cells, summed over samples (the
-/// evaluation's object IoU, on dense per-class masks).
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct SemanticCounts {
-    /// Cells in both the GT and the prediction, per class.
-    pub tp: Vec<u64>,
-    /// Cells predicted but not in the GT.
-    pub fp: Vec<u64>,
-    /// Cells in the GT but not predicted.
-    pub fn_: Vec<u64>,
-}
-
-impl SemanticCounts {
-    /// Zero counts for `n` classes.
-    pub fn new(n: usize) -> Self {
-        SemanticCounts {
-            tp: vec![0; n],
-            fp: vec![0; n],
-            fn_: vec![0; n],
-        }
-    }
-
-    /// Adds one sample: per class, the GT and the predicted cells (row-major masks of the
-    /// grid) and the visible cells (`None`: all).
-    ///
-    /// # Panics
-    /// If the class counts or mask sizes differ.
-    pub fn add(&mut self, gt: &[Vec<bool>], pred: &[Vec<bool>], visible: Option<&Mask>) {
-        assert_eq!(gt.len(), self.tp.len(), "one GT mask per class");
-        assert_eq!(pred.len(), self.tp.len(), "one predicted mask per class");
-        for (c, (g, p)) in gt.iter().zip(pred).enumerate() {
-            assert_eq!(g.len(), p.len(), "masks of one grid");
-            for (i, (&g, &p)) in g.iter().zip(p).enumerate() {
-                let seen = visible.is_none_or(|m| m.get(i / m.cols(), i % m.cols()));
-                if !seen {
-                    continue;
-                }
-                match (g, p) {
-                    (true, true) => self.tp[c] += 1,
-                    (false, true) => self.fp[c] += 1,
-                    (true, false) => self.fn_[c] += 1,
-                    (false, false) => {}
-                }
-            }
-        }
-    }
-
-    /// `tp / (tp + fp + fn + epsilon)` per class, and their mean.
-    pub fn iou(&self, epsilon: f64) -> (Vec<f64>, f64) {
-        let iou: Vec<f64> = (0..self.tp.len())
-            .map(|c| {
-                let tp = self.tp[c] as f64;
-                tp / (tp + self.fp[c] as f64 + self.fn_[c] as f64 + epsilon)
-            })
-            .collect();
-        let mean = iou.iter().sum::<f64>() / iou.len().max(1) as f64;
-        (iou, mean)
-    }
-}
-
-/// Per class of `classes`, the cells covered by `objects` of that class
-/// ([`model::refine::bev_box_cells`], the evaluation's rasterisation).
-pub fn class_masks(objects: &[scene::Object], classes: &[String], roi: &Roi) -> Vec<Vec<bool>> {
-    let cols = roi.cols();
-    let mut masks = vec![vec![false; roi.rows() * cols]; classes.len()];
-    for o in objects {
-        let Some(c) = classes.iter().position(|n| *n == o.class) else {
-            continue;
-        };
-        let cells = bev_box_cells(&BevBox::new(o.center, o.length, o.width, o.yaw), roi);
-        for (r, c0, c1) in cells.iter() {
-            let row = r as usize * cols;
-            masks[c][row + c0 as usize..=row + c1 as usize].fill(true);
-        }
-    }
-    masks
-}
-
 /// Object IoU per class of the raw boxes and of the refined map on some samples.
 #[derive(Clone, Debug, Serialize)]
 pub struct RefineEval {
@@ -694,7 +616,9 @@ pub struct RefineEval {
     /// Mean of `raw_iou`.
     pub raw_miou: f64,
     /// The refined map, a cell being class `c` where its probability is `>` the protocol's
-    /// `refine_thresholds[c]` (0.5 for a class without one), as the reference code scores it.
+    /// `refine_thresholds[c]` (0.5 for a class without one), as the reference code scores it
+    /// (`eval::objects::RefinedAccumulator`, on the map quantised as `bevgraph predict`
+    /// writes it, so that `bevgraph eval` gives the same numbers).
     pub refined_iou: Vec<f64>,
     /// Mean of `refined_iou`.
     pub refined_miou: f64,
@@ -737,10 +661,8 @@ pub fn evaluate_refine(
     let refine = net.valid();
     let device = frozen.input_proj.weight.val().device();
     let mut raw = eval::objects::ObjectAccumulator::new(objects);
-    let (mut thresholded, mut argmax) = (
-        SemanticCounts::new(classes.len()),
-        SemanticCounts::new(classes.len()),
-    );
+    let mut thresholded = eval::objects::RefinedAccumulator::new(objects);
+    let mut argmax = eval::objects::CellCounts::new(classes.len());
     for &i in indices {
         let record = &ds.samples[i];
         let s = crate::loader::prepare_sample(ds, record, model_cfg.input_size, 0.0)
@@ -751,13 +673,8 @@ pub fn evaluate_refine(
         let (out, maps) = frozen.forward_with_features(input.clone());
         let pred = post.forward(&out, &[record.token.as_str()]);
         let mask = ds.load_mask(record)?;
-        raw.add(&eval::input::object_sample(
-            &roi,
-            objects,
-            &record.scene,
-            pred.first(),
-            mask.clone(),
-        ));
+        let sample = eval::input::object_sample(&roi, objects, &record.scene, pred.first(), mask);
+        raw.add(&sample);
         let probs = refine.probabilities(RefineInput::new(cfg, &out.objects, &maps, &input));
         let probs: Vec<f32> = probs
             .into_data()
@@ -765,6 +682,13 @@ pub fn evaluate_refine(
             .try_into_vec::<f32>()
             .unwrap_or_default();
         let c1 = model_classes.len() + 1;
+        // The thresholded map exactly as `bevgraph eval` scores the written PNGs.
+        let map = scene::SemanticMap::from_probabilities(
+            model_classes.clone(),
+            &probs[..(c1 - 1) * plane],
+        )
+        .map_err(|e| invalid(e.to_string()))?;
+        thresholded.add(&sample, Some(&map));
         let best: Vec<usize> = (0..plane)
             .map(|cell| {
                 (0..c1)
@@ -772,25 +696,14 @@ pub fn evaluate_refine(
                     .unwrap_or(c1 - 1)
             })
             .collect();
-        let (mut by_threshold, mut by_argmax) = (Vec::new(), Vec::new());
-        for name in classes {
+        for (c, name) in classes.iter().enumerate() {
             let k = model_classes.iter().position(|n| n == name);
-            let t = objects.refine_thresholds.get(name).copied().unwrap_or(0.5) as f32;
-            by_threshold.push(match k {
-                Some(k) => probs[k * plane..(k + 1) * plane]
-                    .iter()
-                    .map(|&p| p > t)
-                    .collect(),
-                None => vec![false; plane],
-            });
-            by_argmax.push(best.iter().map(|&b| Some(b) == k).collect());
+            argmax.add_dense(c, &sample, |cell| Some(best[cell]) == k);
         }
-        let gt = class_masks(&record.scene.objects, classes, &roi);
-        thresholded.add(&gt, &by_threshold, mask.as_ref());
-        argmax.add(&gt, &by_argmax, mask.as_ref());
     }
     let m = raw.finish();
-    let (refined_iou, refined_miou) = thresholded.iou(objects.epsilon);
+    let refined = thresholded.finish();
+    let (refined_iou, refined_miou) = (refined.iou, refined.miou);
     let (argmax_iou, argmax_miou) = argmax.iou(objects.epsilon);
     Ok(RefineEval {
         kind: "refine_eval",

@@ -16,8 +16,8 @@ use scene::{ClassList, Object, Scene};
 use train::config::TrainConfig;
 use train::loader::HostBatch;
 use train::refine::{
-    REFINE_DIR, RefineError, RefineTargets, RefineTrainConfig, SemanticCounts, class_masks,
-    refine_loss, semantic_labels, train_refine, weighted_cross_entropy,
+    REFINE_DIR, RefineError, RefineTargets, RefineTrainConfig, refine_loss, semantic_labels,
+    train_refine, weighted_cross_entropy,
 };
 
 fn object(class: &str, center: [f64; 2], length: f64, width: f64, yaw: f64) -> Object {
@@ -109,72 +109,6 @@ fn labels_are_the_evaluation_cells_lowest_class_first_and_weights_follow_visibil
         assert_eq!(t.weights[i], if visible { w[l] } else { 0.0 });
         assert_eq!(t.weights[plane + i], w[l]);
     }
-}
-
-/// The dense counts of [`SemanticCounts`] on rendered boxes are the evaluation's own
-/// object IoU counts (two code paths that must agree).
-#[test]
-fn dense_semantic_counts_agree_with_the_evaluation() {
-    let roi = Roi::default();
-    let protocol = eval::protocol::Protocol::stsu_v1();
-    let objects = protocol.objects.as_ref().expect("stsu-v1 scores objects");
-    let classes = &objects.classes;
-    let mut rng = geom::Rng::new(9);
-    let mut random_objects = |n: usize| -> Vec<Object> {
-        (0..n)
-            .map(|_| {
-                let class = &classes[rng.int(0, classes.len() - 1)];
-                let mut o = object(
-                    class,
-                    [rng.range(-12.0, 12.0), rng.range(3.0, 30.0)],
-                    rng.range(1.0, 8.0),
-                    rng.range(0.5, 2.5),
-                    rng.range(0.0, 3.0),
-                );
-                o.score = Some(1.0);
-                o
-            })
-            .collect()
-    };
-    let mut acc = eval::objects::ObjectAccumulator::new(objects);
-    let mut dense = SemanticCounts::new(classes.len());
-    let (rows, cols) = (roi.rows(), roi.cols());
-    for k in 0..6 {
-        let mut gt = Scene::new("t");
-        gt.objects = random_objects(8);
-        let mut pred = Scene::new("t");
-        pred.objects = random_objects(8);
-        pred.objects.extend(gt.objects.iter().take(3).cloned());
-        let mask = (k % 2 == 0).then(|| {
-            let mut m = Mask::new(rows, cols);
-            for r in 0..rows {
-                for c in 0..cols {
-                    m.set(r, c, (r + c + k) % 3 != 0);
-                }
-            }
-            m
-        });
-        acc.add(&eval::input::object_sample(
-            &roi,
-            objects,
-            &gt,
-            Some(&pred),
-            mask.clone(),
-        ));
-        dense.add(
-            &class_masks(&gt.objects, classes, &roi),
-            &class_masks(&pred.objects, classes, &roi),
-            mask.as_ref(),
-        );
-    }
-    let m = acc.finish();
-    assert_eq!(
-        (&dense.tp, &dense.fp, &dense.fn_),
-        (&m.seg_tp, &m.seg_fp, &m.seg_fn)
-    );
-    assert!(dense.tp.iter().sum::<u64>() > 0 && dense.fp.iter().sum::<u64>() > 0);
-    let (iou, miou) = dense.iou(objects.epsilon);
-    assert_eq!((iou, miou), (m.iou, m.miou));
 }
 
 #[test]
