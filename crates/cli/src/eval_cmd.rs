@@ -180,7 +180,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             opts: &opts,
             cap: args.report_samples,
         };
-        let files = crate::report::write(dir, &inputs)?;
+        let files = crate::report::write_with_maps(dir, &inputs, Some(&args.pred))?;
         if !args.quiet {
             crate::outln!("report written to {}", files.index.display());
         }

@@ -219,8 +219,8 @@ fn load_refiner(
 
 impl Refiner {
     /// Writes the map of sample `b` of `probs` (`[B, C + 1, R, K]`, host) as
-    /// `OUT.semantic/<name>.png` and references it from `scene`.
-    fn write(&self, probs: &[f32], b: usize, scene: &mut Scene, name: &str) -> Result<()> {
+    /// `OUT.semantic/<name>.png`, references it from `scene` and returns it.
+    fn write(&self, probs: &[f32], b: usize, scene: &mut Scene, name: &str) -> Result<SemanticMap> {
         let plane = self.cfg.grid()[0] * self.cfg.grid()[1];
         let c = self.classes.len();
         let start = b * (c + 1) * plane;
@@ -233,7 +233,7 @@ impl Refiner {
             path: format!("{}/{file}", self.rel),
             classes: self.classes.clone(),
         });
-        Ok(())
+        Ok(map)
     }
 }
 
@@ -347,15 +347,21 @@ pub fn run(a: &PredictArgs) -> Result<()> {
                 &device,
                 &post,
             )?;
+            let mut maps = Vec::new();
             if let (Some(r), Some(probs)) = (&refiner, &probs) {
                 for (b, scene) in out.iter_mut().enumerate() {
                     let name = unique_stem(&mut map_names, &scene.token);
-                    r.write(probs, b, scene, &name)?;
+                    maps.push(r.write(probs, b, scene, &name)?);
                 }
             }
             if let Some(dir) = &a.viz {
-                for ((job, scene), img) in chunk.iter().zip(&out).zip(images) {
-                    write_picture(dir, job, scene, img, &roi, &mut viz_names)?;
+                for (k, ((job, scene), img)) in chunk.iter().zip(&out).zip(images).enumerate() {
+                    let picture = Picture {
+                        job,
+                        scene,
+                        semantic: maps.get(k),
+                    };
+                    write_picture(dir, &picture, img, &roi, &mut viz_names)?;
                 }
             }
             scenes.extend(out);
@@ -808,15 +814,27 @@ fn unique_stem(names: &mut HashSet<String>, token: &str) -> String {
     name
 }
 
-/// Writes `DIR/<token>.png`: the image with `scene` projected, beside the predicted BEV.
+/// What one `--viz` picture shows.
+struct Picture<'a> {
+    job: &'a Job,
+    scene: &'a Scene,
+    /// The refined semantic map, drawn under the BEV's boxes.
+    semantic: Option<&'a SemanticMap>,
+}
+
+/// Writes `DIR/<token>.png`: the image with the scene projected, beside the predicted BEV.
 fn write_picture(
     dir: &Path,
-    job: &Job,
-    scene: &Scene,
+    picture: &Picture<'_>,
     mut img: RgbImage,
     roi: &Roi,
     names: &mut HashSet<String>,
 ) -> Result<()> {
+    let Picture {
+        job,
+        scene,
+        semantic,
+    } = *picture;
     let camera = camera_for(job, img.width(), img.height());
     let style = OverlayStyle {
         selection: Selection::predictions(),
@@ -826,6 +844,7 @@ fn write_picture(
     caption(&mut img, &job.token);
     let bev_style = BevStyle {
         camera: Some(camera),
+        semantic,
         ..BevStyle::predictions()
     };
     let mut bev = draw_bev(scene, roi, &bev_style);

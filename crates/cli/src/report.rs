@@ -49,6 +49,16 @@ pub struct ReportInputs<'a> {
 
 /// Writes `dir/index.html` and its pictures.
 pub fn write(dir: &Path, r: &ReportInputs<'_>) -> Result<ReportFiles> {
+    write_with_maps(dir, r, None)
+}
+
+/// [`write`], the drawn predictions with their refined semantic maps, read relative to
+/// `predictions` (the file they came from).
+pub fn write_with_maps(
+    dir: &Path,
+    r: &ReportInputs<'_>,
+    predictions: Option<&Path>,
+) -> Result<ReportFiles> {
     let per: Vec<SampleMetrics> = match r.stsu {
         Some((protocol, _)) => evaluate_per_sample(r.gt, r.pred, r.visibility, protocol, r.opts)
             .context("per-sample metrics for the report")?,
@@ -83,12 +93,18 @@ pub fn write(dir: &Path, r: &ReportInputs<'_>) -> Result<ReportFiles> {
             }
             _ => None,
         };
+        let pred = pred_by_token.get(gt.token.as_str()).copied();
+        let semantic = match (predictions, pred.and_then(|p| p.semantic.as_ref())) {
+            (Some(file), Some(map)) => Some(scene::SemanticMap::read(map, file)?),
+            _ => None,
+        };
         Ok(SampleView {
             metrics: m,
             gt,
-            pred: pred_by_token.get(gt.token.as_str()).copied(),
+            pred,
             visibility: r.visibility.get(m.index).and_then(Option::as_ref),
             camera,
+            semantic,
         })
     };
     let best = ranking

@@ -25,7 +25,9 @@ Examples:
 Each scene becomes OUT/<token>.png: the camera image with the scene projected (with
 --dataset), the scene's BEV (junctions merged, lanes with score > 0.3, objects with
 score >= 0.3) and the ground truth's BEV (with --gt, or from --dataset). Green dots mark
-where a centerline starts, red dots where it ends.";
+where a centerline starts, red dots where it ends; a box's line from its centre marks its
+heading. A prediction with a refined semantic map (`bevgraph predict` with a refinement
+net) shows it under the boxes as a translucent class-coloured overlay.";
 
 /// Arguments of `bevgraph viz`.
 #[derive(Debug, Args)]
@@ -102,9 +104,15 @@ pub fn run(a: &VizArgs) -> Result<()> {
             without_image += 1;
         }
         let mask = t.and_then(|t| t.mask.as_ref());
+        let semantic = s
+            .semantic
+            .as_ref()
+            .map(|m| scene::SemanticMap::read(m, &a.scenes))
+            .transpose()?;
         let pred_style = BevStyle {
             visibility: mask,
             camera: record.map(|r| r.camera),
+            semantic: semantic.as_ref(),
             ..BevStyle::predictions()
         };
         let mut panels = vec![draw_bev(s, &roi, &pred_style)];

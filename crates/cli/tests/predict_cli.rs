@@ -384,9 +384,11 @@ fn the_refinement_net_writes_semantic_maps() {
         bevgraph(&args)
     };
     let pred = tmp.path().join("pred.jsonl");
-    let out = ok(predict(&pred, &[]));
+    let pictures = tmp.path().join("pictures");
+    let out = ok(predict(&pred, &["--viz", s(&pictures)]));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("refine/last (semantic maps"), "{stderr}");
+    assert_eq!(std::fs::read_dir(&pictures).expect("pictures").count(), 2);
     let read = scene::read_scenes(&pred, &ReadOptions::prediction(&dataset.classes))
         .expect("valid prediction scenes, maps included");
     assert_eq!(read.scenes.len(), 2);
@@ -413,6 +415,51 @@ fn the_refinement_net_writes_semantic_maps() {
         .expect("valid prediction scenes");
     assert!(read.scenes.iter().all(|s| s.semantic.is_none()));
     assert!(!tmp.path().join("plain.semantic").exists());
+
+    // eval scores the maps beside the raw boxes, in the table and the report.
+    let report = tmp.path().join("report");
+    let run = ok(bevgraph(&[
+        "eval",
+        "--gt",
+        s(&ds),
+        "--split",
+        "all",
+        "--pred",
+        s(&pred),
+        "--report",
+        s(&report),
+    ]));
+    let table = String::from_utf8_lossy(&run.stdout);
+    assert!(table.contains("\nrefined "), "{table}");
+    let html = std::fs::read_to_string(report.join("index.html")).expect("the report");
+    assert!(
+        html.contains("refinement net&#39;s semantic map"),
+        "no refined row"
+    );
+    assert!(html.contains("mIoU refined"));
+
+    // viz draws the map under the boxes: the pictures with and without it differ.
+    let (with, without) = (tmp.path().join("viz"), tmp.path().join("viz-plain"));
+    for (scenes, out) in [(&pred, &with), (&plain, &without)] {
+        ok(bevgraph(&[
+            "viz",
+            "--scenes",
+            s(scenes),
+            "--dataset",
+            s(&ds),
+            "--out",
+            s(out),
+        ]));
+    }
+    let token = &read.scenes[0].token;
+    let a = image::open(with.join(format!("{token}.png")))
+        .expect("picture")
+        .to_rgb8();
+    let b = image::open(without.join(format!("{token}.png")))
+        .expect("picture")
+        .to_rgb8();
+    assert_eq!(a.dimensions(), b.dimensions());
+    assert_ne!(a.as_raw(), b.as_raw());
 
     // --refine DIR with a net of another network: the error names both.
     let other = tmp.path().join("other-refine");

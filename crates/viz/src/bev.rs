@@ -3,7 +3,7 @@
 
 use geom::{BevBox, Mask, Pinhole, Point, Roi};
 use image::RgbaImage;
-use scene::Scene;
+use scene::{Scene, SemanticMap};
 
 use crate::canvas::{Canvas, MAX_SIDE};
 use crate::font::{GLYPH_HEIGHT, draw_text};
@@ -43,6 +43,11 @@ pub struct BevStyle<'a> {
     pub visibility: Option<&'a Mask>,
     /// The camera, for its horizontal field-of-view rays.
     pub camera: Option<Pinhole>,
+    /// The refined semantic map (predictions), drawn as a translucent overlay: each cell
+    /// tinted by the class colours ([`palette::class`]) weighted by the class
+    /// probabilities ([`SEMANTIC_ALPHA`] at probability 1). Cells are mapped like the
+    /// visibility mask.
+    pub semantic: Option<&'a SemanticMap>,
     /// What to show: thresholds, edges, junction merging.
     pub selection: Selection,
     /// Lane colours.
@@ -69,6 +74,7 @@ impl Default for BevStyle<'_> {
             px_per_metre: 8.0,
             visibility: None,
             camera: None,
+            semantic: None,
             selection: Selection::default(),
             lane_colours: LaneColours::PerLane,
             lane_width: 2.5,
@@ -167,24 +173,55 @@ fn side(metres: f64, scale: f64) -> u32 {
     }
 }
 
-/// Whether the mask says the metric point `p` is visible.
-fn visible(mask: &Mask, roi: &Roi, p: Point) -> bool {
-    if mask.rows() == roi.rows() && mask.cols() == roi.cols() {
-        return roi.cell_of(p).is_some_and(|(r, c)| mask.get(r, c));
+/// The opacity of a semantic class at probability 1.
+pub const SEMANTIC_ALPHA: f64 = 0.75;
+
+/// The cell `(row, col)` of a `rows x cols` raster over the ROI (row 0 the far edge) that
+/// the metric point `p` falls in: [`Roi::cell_of`] when the raster has the ROI's grid size,
+/// the raster stretched over the ROI otherwise.
+fn raster_cell(rows: usize, cols: usize, roi: &Roi, p: Point) -> Option<(usize, usize)> {
+    if rows == roi.rows() && cols == roi.cols() {
+        return roi.cell_of(p);
     }
-    if !roi.contains(p) || mask.rows() == 0 || mask.cols() == 0 {
-        return false;
+    if !roi.contains(p) || rows == 0 || cols == 0 {
+        return None;
     }
     let q = roi.to_normalised(p);
-    let r = ((q[1] * mask.rows() as f64) as usize).min(mask.rows() - 1);
-    let c = ((q[0] * mask.cols() as f64) as usize).min(mask.cols() - 1);
-    mask.get(r, c)
+    let r = ((q[1] * rows as f64) as usize).min(rows - 1);
+    let c = ((q[0] * cols as f64) as usize).min(cols - 1);
+    Some((r, c))
+}
+
+/// Whether the mask says the metric point `p` is visible.
+fn visible(mask: &Mask, roi: &Roi, p: Point) -> bool {
+    raster_cell(mask.rows(), mask.cols(), roi, p).is_some_and(|(r, c)| mask.get(r, c))
+}
+
+/// `base` tinted by the semantic map's classes at the metric point `p`.
+fn tint(base: Rgb, map: &SemanticMap, roi: &Roi, p: Point) -> Rgb {
+    let [rows, cols] = scene::semantic::GRID;
+    let Some((r, c)) = raster_cell(rows, cols, roi, p) else {
+        return base;
+    };
+    let mut out = base.map(f64::from);
+    for (k, name) in map.classes().iter().enumerate() {
+        let Some(plane) = map.plane(k) else { continue };
+        let a = SEMANTIC_ALPHA * SemanticMap::probability(plane[r * cols + c]);
+        if a > 0.0 {
+            let colour = palette::class(name);
+            for (o, &v) in out.iter_mut().zip(&colour) {
+                *o = *o * (1.0 - a) + f64::from(v) * a;
+            }
+        }
+    }
+    out.map(|v| v.round().clamp(0.0, 255.0) as u8)
 }
 
 /// Draws `scene` seen from above over the region of interest `roi`.
 ///
 /// The picture (see [`BevFrame`] for the pixel mapping) has a dark background, the
-/// visibility mask as a lighter area, a faint grid, the ego camera as a triangle at the
+/// visibility mask as a lighter area, the refined semantic map (with
+/// [`BevStyle::semantic`]) as a translucent class-coloured overlay, a faint grid, the ego camera as a triangle at the
 /// bottom centre with its field-of-view rays, objects as class-coloured rotated boxes with
 /// a heading mark (centre to the middle of the front edge, the `+yaw` side), and each
 /// centerline sampled at 50 points from its Bezier control points as an anti-aliased
@@ -196,13 +233,17 @@ pub fn draw_bev(scene: &Scene, roi: &Roi, opts: &BevStyle<'_>) -> RgbaImage {
     let mut canvas = Canvas::new(frame.width(), frame.height(), palette::BACKGROUND);
     canvas.shade(|i, j| {
         let p = frame.to_metres([f64::from(i) + 0.5, f64::from(j) + 0.5]);
-        if p[1] < roi.z_min {
-            Some(palette::BELOW_ROI)
+        let base = if p[1] < roi.z_min {
+            palette::BELOW_ROI
         } else if opts.visibility.is_some_and(|m| visible(m, roi, p)) {
-            Some(palette::VISIBLE)
+            palette::VISIBLE
         } else {
-            None
-        }
+            palette::BACKGROUND
+        };
+        Some(match opts.semantic {
+            Some(map) => tint(base, map, roi, p),
+            None => base,
+        })
     });
     let labels = draw_grid(&mut canvas, &frame, opts);
     if opts.ego {

@@ -359,3 +359,64 @@ fn pictures_are_deterministic() {
     let b = draw_bev(&s, &Roi::default(), &style);
     assert_eq!(a, b);
 }
+
+#[test]
+fn the_semantic_map_tints_its_cells_by_class() {
+    let roi = Roi::default();
+    let [rows, cols] = scene::semantic::GRID;
+    let n = rows * cols;
+    // Two planes: car at 1.0 on the cell of (0, 25.5), bus at 0.5 on the cell of (5, 25.5);
+    // the cell of (-5, 25.5) half car, half bus.
+    let cell = |p: [f64; 2]| {
+        let (r, c) = roi.cell_of(p).expect("inside");
+        r * cols + c
+    };
+    let mut probs = vec![0.0f32; 2 * n];
+    probs[cell([0.0, 25.5])] = 1.0;
+    probs[n + cell([5.0, 25.5])] = 0.5;
+    probs[cell([-5.0, 25.5])] = 0.5;
+    probs[n + cell([-5.0, 25.5])] = 0.5;
+    let map = scene::SemanticMap::from_probabilities(vec!["car".into(), "bus".into()], &probs)
+        .expect("valid map");
+    let style = BevStyle {
+        semantic: Some(&map),
+        grid_metres: None,
+        ..BevStyle::default()
+    };
+    let frame = BevFrame::new(&roi, &style);
+    let img = draw_bev(&Scene::new("t"), &roi, &style);
+    let blend = |base: [u8; 3], colour: [u8; 3], a: f64| -> [f64; 3] {
+        std::array::from_fn(|i| f64::from(base[i]) * (1.0 - a) + f64::from(colour[i]) * a)
+    };
+    let round = |v: [f64; 3]| v.map(|x| x.round() as u8);
+    let (car, bus) = (palette::class("car"), palette::class("bus"));
+    let a = SEMANTIC_ALPHA;
+    assert_eq!(
+        rgb(&img, frame.to_pixel([0.0, 25.5])),
+        round(blend(palette::BACKGROUND, car, a))
+    );
+    let half = 0.5 * a;
+    assert_eq!(
+        rgb(&img, frame.to_pixel([5.0, 25.5])),
+        round(blend(palette::BACKGROUND, bus, half))
+    );
+    // Classes blend in plane order: car, then bus over it.
+    let car_then_bus = blend(palette::BACKGROUND, car, half);
+    let mixed: [f64; 3] =
+        std::array::from_fn(|i| car_then_bus[i] * (1.0 - half) + f64::from(bus[i]) * half);
+    assert_eq!(rgb(&img, frame.to_pixel([-5.0, 25.5])), round(mixed));
+    // Elsewhere the background, as without a map.
+    assert_eq!(rgb(&img, frame.to_pixel([10.0, 25.5])), palette::BACKGROUND);
+    let plain = draw_bev(
+        &Scene::new("t"),
+        &roi,
+        &BevStyle {
+            grid_metres: None,
+            ..BevStyle::default()
+        },
+    );
+    assert_eq!(
+        rgb(&plain, frame.to_pixel([0.0, 25.5])),
+        palette::BACKGROUND
+    );
+}

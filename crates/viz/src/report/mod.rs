@@ -99,6 +99,9 @@ pub fn headline(stsu: Option<&Report>, openlane: Option<&Report>) -> Vec<Headlin
     }
     if let Some(o) = stsu.and_then(|r| r.objects.as_ref()) {
         push("mIoU", o.miou, "objects, mean over classes");
+        if let Some(r) = &o.refined {
+            push("mIoU refined", r.miou, "the refinement net's semantic map");
+        }
     }
     if let Some(ol) = openlane.and_then(|r| r.openlane.as_ref()) {
         push("DET_l", ol.det_l, "OpenLane-V2 lane AP");
@@ -129,6 +132,8 @@ pub struct SampleView<'a> {
     pub visibility: Option<&'a Mask>,
     /// The camera image (`None`: BEV only, e.g. a GT file without images).
     pub camera: Option<CameraView>,
+    /// The prediction's refined semantic map, drawn over its BEV.
+    pub semantic: Option<scene::SemanticMap>,
 }
 
 /// A group of drawn samples under one heading.
@@ -275,6 +280,7 @@ fn draw_one(dir: &Path, v: &SampleView<'_>, roi: &Roi) -> Result<Pictures, Repor
     let pred_style = BevStyle {
         visibility: v.visibility,
         camera,
+        semantic: v.semantic.as_ref(),
         ..BevStyle::predictions()
     };
     let gt_bev = draw_bev(v.gt, roi, &gt_style);
@@ -583,11 +589,25 @@ fn objects_section(s: &mut String, r: &Report, paper: &PaperNumbers, comparison:
     header.push("mean");
     let mut cells: Vec<String> = o.iou.iter().map(|v| pct(*v)).collect();
     cells.push(pct(o.miou));
+    let label = if o.refined.is_some() {
+        "bevgraph (this run, raw boxes)"
+    } else {
+        "bevgraph (this run, no refinement net)"
+    };
     let mut rows = vec![Row {
-        label: "bevgraph (this run, no refinement net)".into(),
+        label: label.into(),
         cells,
         class: "ours",
     }];
+    if let Some(r) = &o.refined {
+        let mut cells: Vec<String> = r.iou.iter().map(|v| pct(*v)).collect();
+        cells.push(pct(r.miou));
+        rows.push(Row {
+            label: "bevgraph (this run, refinement net's semantic map)".into(),
+            cells,
+            class: "ours",
+        });
+    }
     for p in &paper.objects {
         let mut cells: Vec<String> = o
             .classes

@@ -84,6 +84,7 @@ fn a_report_has_its_tables_pictures_and_the_headline_numbers() {
             camera: camera(),
             ground: Ground::level(1.5),
         }),
+        semantic: None,
     };
     let page = ReportPage {
         title: "test report".into(),
