@@ -89,9 +89,23 @@ impl ConvBnAct {
         let y = normalize(&self.bn, self.folded, self.conv.forward(x));
         match self.activation {
             Activation::Relu => relu(y),
-            Activation::Relu6 => relu6(y),
+            Activation::Relu6 => relu6_trainable(y),
             Activation::Identity => y,
         }
+    }
+}
+
+/// ReLU6. On a tensor the autodiff graph tracks, burn 0.22 records `clamp` as two
+/// comparisons and two mask fills, forward and backward (about a tenth of a MobileNetV2
+/// training step on `flex`); `relu(x) - relu(x - 6)` is the same function with burn's own
+/// relu kernels (exact for |x| < 2^24: `x - 6` and `x - (x - 6)` are exact there) and the
+/// same gradient (1 on (0, 6), 0 outside). Untracked tensors (inference) keep the one-pass
+/// `clamp`.
+fn relu6_trainable(x: Tensor<4>) -> Tensor<4> {
+    if x.is_tracked() {
+        relu(x.clone()) - relu(x - 6.0)
+    } else {
+        relu6(x)
     }
 }
 
@@ -158,6 +172,49 @@ pub(crate) fn conv(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn trainable_relu6_is_relu6_with_its_gradient() {
+        let ad = Device::flex().autodiff();
+        let values = [
+            -1e6f32, -3.0, -1e-7, 0.0, 1e-7, 0.5, 3.0, 5.999, 6.0, 6.001, 7.25, 12.5, 1e6,
+        ];
+        let x = Tensor::<1>::from_floats(values.as_slice(), &ad).reshape([1, 1, 1, values.len()]);
+        let x = x.require_grad();
+        let y = relu6_trainable(x.clone());
+        assert!(y.is_tracked());
+        let got = y
+            .clone()
+            .into_data()
+            .convert::<f32>()
+            .to_vec::<f32>()
+            .unwrap();
+        let want: Vec<f32> = values.iter().map(|v| v.clamp(0.0, 6.0)).collect();
+        assert_eq!(got, want, "the same values, bit for bit");
+        let grads = y.sum().backward();
+        let g = x.grad(&grads).expect("a gradient");
+        let g = g.into_data().convert::<f32>().to_vec::<f32>().unwrap();
+        for (v, d) in values.iter().zip(&g) {
+            let expected = if *v > 0.0 && *v < 6.0 { 1.0 } else { 0.0 };
+            if *v != 6.0 {
+                assert_eq!(*d, expected, "d relu6 / dx at {v}");
+            }
+        }
+        // Untracked (inference): the one-pass clamp.
+        let plain = Tensor::<1>::from_floats(values.as_slice(), &Device::flex()).reshape([
+            1,
+            1,
+            1,
+            values.len(),
+        ]);
+        assert!(!plain.is_tracked());
+        let p = relu6_trainable(plain)
+            .into_data()
+            .convert::<f32>()
+            .to_vec::<f32>()
+            .unwrap();
+        assert_eq!(p, want);
+    }
 
     #[test]
     fn shapes_and_activations() {
