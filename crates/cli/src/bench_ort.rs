@@ -16,7 +16,7 @@ Examples:
 For each preset: seeded random weights (timings do not depend on them), a random image batch
 with the nuScenes CAM_FRONT camera at --size. burn runs the model in-process (its thread pool
 has one thread per core: RAYON_NUM_THREADS sets it); ONNX Runtime runs the graph of
-`bevgraph export` on --threads intra-op threads; with --torch-python, bench/stsu_torch.py
+`bevgraph export` on --threads intra-op threads, portable and with `--attention ort-fused`; with --torch-python, bench/stsu_torch.py
 runs the same weights in PyTorch, fp32 and channels_last. Batch 1: the median of --runs
 forward passes after --warmup; batch --batch: the best of --batch-runs, as images/s. FLOPs
 are counted from the exported graph (2 x multiply-adds of Conv and MatMul); the peak is
@@ -62,6 +62,10 @@ pub struct BenchOrtArgs {
     /// Also write the results as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// Keep each preset's exported graph as WORK_DIR/NAME-HxW.onnx (e.g. to profile it
+    /// with ONNX Runtime's own profiler).
+    #[arg(long)]
+    pub keep_onnx: bool,
     /// Seed of the weights and the input.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -230,10 +234,34 @@ mod imp {
             let one = batch(a.size, 1, &device);
             let many = batch(a.size, a.batch, &device);
             let t = Instant::now();
-            let exported = onnx::export(&net, &cfg, &onnx::ExportOptions { input_size: None })?;
+            let exported = onnx::export(&net, &cfg, &onnx::ExportOptions::default())?;
             let export_s = t.elapsed().as_secs_f64();
             let flops = exported.stats.flops as f64;
-            let mut engine = onnx::OrtEngine::from_bytes(&exported.to_bytes(), &options)?;
+            let fused = onnx::export(
+                &net,
+                &cfg,
+                &onnx::ExportOptions {
+                    attention: onnx::AttentionOps::OrtFused,
+                    ..Default::default()
+                },
+            )?;
+            let mut engines = Vec::new();
+            for (label, graph, suffix) in [
+                ("ONNX Runtime", &exported, ""),
+                ("ONNX Runtime, fused attention", &fused, "-fused"),
+            ] {
+                let bytes = graph.to_bytes();
+                if a.keep_onnx {
+                    let [h, w] = a.size;
+                    let path = a.work_dir.join(format!("{name}-{h}x{w}{suffix}.onnx"));
+                    std::fs::create_dir_all(&a.work_dir)
+                        .with_context(|| format!("creating {}", a.work_dir.display()))?;
+                    scene::write_bytes_atomic(&path, &bytes)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    crate::outln!("kept the exported graph: {}", path.display());
+                }
+                engines.push((label, onnx::OrtEngine::from_bytes(&bytes, &options)?));
+            }
             let mut rows = Vec::new();
 
             let lat = time(a.warmup, a.runs, || {
@@ -268,18 +296,20 @@ mod imp {
                 ))
             };
             let (h1, hm) = (host(&one)?, host(&many)?);
-            let mut ort_run = |h: &HostBatch| -> Result<()> {
-                engine.run_host(h.0.clone(), h.1.clone(), h.2.clone(), h.3.clone())?;
-                Ok(())
-            };
-            let lat = time(a.warmup + 1, a.runs, || ort_run(&h1))?;
-            let thr = time(1, a.batch_runs, || ort_run(&hm))?;
-            rows.push(Row {
-                engine: "ONNX Runtime".into(),
-                latency_ms: median(lat),
-                throughput: a.batch as f64 * 1e3
-                    / thr.iter().copied().fold(f64::INFINITY, f64::min),
-            });
+            for (label, engine) in &mut engines {
+                let mut ort_run = |h: &HostBatch| -> Result<()> {
+                    engine.run_host(h.0.clone(), h.1.clone(), h.2.clone(), h.3.clone())?;
+                    Ok(())
+                };
+                let lat = time(a.warmup + 1, a.runs, || ort_run(&h1))?;
+                let thr = time(1, a.batch_runs, || ort_run(&hm))?;
+                rows.push(Row {
+                    engine: (*label).into(),
+                    latency_ms: median(lat),
+                    throughput: a.batch as f64 * 1e3
+                        / thr.iter().copied().fold(f64::INFINITY, f64::min),
+                });
+            }
 
             if let Some(python) = &a.torch_python {
                 let [h, w] = a.size;

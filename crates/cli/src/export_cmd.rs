@@ -10,6 +10,7 @@ pub const EXAMPLES: &str = "\
 Examples:
   bevgraph export --checkpoint runs/small/best --format onnx --out small.onnx
   bevgraph export --checkpoint runs/small/best --format onnx --out small-224.onnx --input-size 224x400
+  bevgraph export --checkpoint runs/small/best --out small-ort.onnx --attention ort-fused
   bevgraph predict --engine ort --onnx small.onnx --checkpoint runs/small/best --dataset data/synth --out pred.jsonl
 
 The graph (opset 17, batch norms folded into the convolutions, dynamic batch axis) takes
@@ -36,6 +37,29 @@ pub struct ExportArgs {
     /// The input image size the graph is built for, HxW (default: the model's).
     #[arg(long, value_name = "HxW", value_parser = parse_size)]
     pub input_size: Option<[usize; 2]>,
+    /// How attention is written: `portable` (standard ONNX operators, any runtime) or
+    /// `ort-fused` (ONNX Runtime's com.microsoft.MultiHeadAttention: faster there, ONNX
+    /// Runtime only).
+    #[arg(long, value_enum, default_value_t = Attention::Portable)]
+    pub attention: Attention,
+}
+
+/// `--attention`: how the exported graph writes multi-head attention.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Attention {
+    /// Standard ONNX operators.
+    Portable,
+    /// ONNX Runtime's fused contrib operator.
+    OrtFused,
+}
+
+impl From<Attention> for onnx::AttentionOps {
+    fn from(a: Attention) -> Self {
+        match a {
+            Attention::Portable => onnx::AttentionOps::Portable,
+            Attention::OrtFused => onnx::AttentionOps::OrtFused,
+        }
+    }
 }
 
 /// Parses `HxW`.
@@ -63,6 +87,7 @@ pub fn run(a: &ExportArgs) -> Result<()> {
         &cfg,
         &onnx::ExportOptions {
             input_size: a.input_size,
+            attention: a.attention.into(),
         },
     )
     .with_context(|| format!("exporting the checkpoint {}", a.checkpoint.display()))?;

@@ -102,7 +102,7 @@ fn ort_engine(args: &EngineArgs, net: Stsu, cfg: &StsuConfig) -> Result<Engine> 
             e
         }
         None => {
-            let exported = onnx::export(&net, cfg, &onnx::ExportOptions { input_size: None })
+            let exported = onnx::export(&net, cfg, &onnx::ExportOptions::default())
                 .context("exporting the checkpoint for ONNX Runtime")?;
             onnx::OrtEngine::from_bytes(&exported.to_bytes(), &options)?
         }

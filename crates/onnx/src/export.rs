@@ -21,7 +21,7 @@ use prost::Message;
 
 use crate::ExportError;
 use crate::fold::{ConvWeights, conv_weights, host};
-use crate::graph::{Graph, GraphStats, Val, value_info};
+use crate::graph::{CONTRIB_DOMAIN, Graph, GraphStats, Val, value_info};
 use crate::proto::{ModelProto, OperatorSetIdProto, StringStringEntryProto, data_type};
 
 /// The opset the graph is written for.
@@ -47,12 +47,25 @@ pub const META_INPUT_SIZE: &str = "bevgraph.input_size";
 /// Metadata key holding [`GraphStats::flops`].
 pub const META_FLOPS: &str = "bevgraph.flops_per_image";
 
+/// How the graph writes multi-head attention.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum AttentionOps {
+    /// Standard ONNX operators (MatMul, Softmax, Transpose, Reshape): any runtime.
+    #[default]
+    Portable,
+    /// ONNX Runtime's fused `com.microsoft.MultiHeadAttention` contrib operator (CPU and
+    /// CUDA execution providers): faster on ONNX Runtime, refused by other runtimes.
+    OrtFused,
+}
+
 /// What to export.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct ExportOptions {
     /// The input image size `[H, W]` the graph is built for (the batch axis stays
     /// dynamic). Default: the config's `input_size`.
     pub input_size: Option<[usize; 2]>,
+    /// How attention is written (default: portable).
+    pub attention: AttentionOps,
 }
 
 /// An exported network.
@@ -105,6 +118,7 @@ pub fn export(
     let mut e = Emitter {
         g: Graph::default(),
         batch: None,
+        attention: options.attention,
     };
     let images = Val {
         name: INPUTS[0].to_owned(),
@@ -223,12 +237,19 @@ pub fn export(
         key: Some(k.to_owned()),
         value: Some(v),
     };
+    let mut opset_import = vec![OperatorSetIdProto {
+        domain: Some(String::new()),
+        version: Some(OPSET),
+    }];
+    if stats.uses_contrib {
+        opset_import.push(OperatorSetIdProto {
+            domain: Some(CONTRIB_DOMAIN.to_owned()),
+            version: Some(1),
+        });
+    }
     let model = ModelProto {
         ir_version: Some(IR_VERSION),
-        opset_import: vec![OperatorSetIdProto {
-            domain: Some(String::new()),
-            version: Some(OPSET),
-        }],
+        opset_import,
         producer_name: Some("bevgraph".to_owned()),
         producer_version: Some(env!("CARGO_PKG_VERSION").to_owned()),
         doc_string: Some(
@@ -258,6 +279,7 @@ fn batch_dim(g: &mut Graph, x: &Val) -> Val {
 struct Emitter {
     g: Graph,
     batch: Option<Val>,
+    attention: AttentionOps,
 }
 
 fn pads(p: &PaddingConfig2d, path: &str) -> Result<[usize; 4], ExportError> {
@@ -646,24 +668,29 @@ impl Emitter {
         if m.quiet_softmax {
             return Err(ExportError::Unsupported(format!("{path}: quiet softmax")));
         }
-        let (nh, dk) = (m.n_heads as i64, m.d_k as i64);
-        let (lq, lk) = (q.shape[1] as i64, k.shape[1] as i64);
         let qh = self.linear(q, &m.query, &format!("{path}.query"))?;
-        let qh = self.g.reshape(&qh, &[0, lq, nh, dk]);
-        let qh = self.g.transpose(&qh, &[0, 2, 1, 3]);
         let kh = self.linear(k, &m.key, &format!("{path}.key"))?;
-        let kh = self.g.reshape(&kh, &[0, lk, nh, dk]);
-        let kt = self.g.transpose(&kh, &[0, 2, 3, 1]);
         let vh = self.linear(v, &m.value, &format!("{path}.value"))?;
-        let vh = self.g.reshape(&vh, &[0, lk, nh, dk]);
-        let vh = self.g.transpose(&vh, &[0, 2, 1, 3]);
-        let scores = self.g.matmul(&qh, &kt);
-        let scale = self.g.scalar((m.d_k as f32).sqrt());
-        let scores = self.g.binary("Div", &scores, &scale);
-        let weights = self.g.softmax_last(&scores);
-        let ctx = self.g.matmul(&weights, &vh);
-        let ctx = self.g.transpose(&ctx, &[0, 2, 1, 3]);
-        let ctx = self.g.reshape(&ctx, &[0, lq, m.d_model as i64]);
+        let ctx = match self.attention {
+            AttentionOps::OrtFused => self.g.multi_head_attention(&qh, &kh, &vh, m.n_heads),
+            AttentionOps::Portable => {
+                let (nh, dk) = (m.n_heads as i64, m.d_k as i64);
+                let (lq, lk) = (q.shape[1] as i64, k.shape[1] as i64);
+                let qh = self.g.reshape(&qh, &[0, lq, nh, dk]);
+                let qh = self.g.transpose(&qh, &[0, 2, 1, 3]);
+                let kh = self.g.reshape(&kh, &[0, lk, nh, dk]);
+                let kt = self.g.transpose(&kh, &[0, 2, 3, 1]);
+                let vh = self.g.reshape(&vh, &[0, lk, nh, dk]);
+                let vh = self.g.transpose(&vh, &[0, 2, 1, 3]);
+                let scores = self.g.matmul(&qh, &kt);
+                let scale = self.g.scalar((m.d_k as f32).sqrt());
+                let scores = self.g.binary("Div", &scores, &scale);
+                let weights = self.g.softmax_last(&scores);
+                let ctx = self.g.matmul(&weights, &vh);
+                let ctx = self.g.transpose(&ctx, &[0, 2, 1, 3]);
+                self.g.reshape(&ctx, &[0, lq, m.d_model as i64])
+            }
+        };
         self.linear(&ctx, &m.output, &format!("{path}.output"))
     }
 

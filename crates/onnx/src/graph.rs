@@ -42,7 +42,12 @@ pub(crate) struct Graph {
     pub parameters: u64,
     /// Nodes per operator type.
     pub op_counts: BTreeMap<String, usize>,
+    /// Whether a node of ONNX Runtime's `com.microsoft` domain was added.
+    pub uses_contrib: bool,
 }
+
+/// ONNX Runtime's contrib operator domain.
+pub const CONTRIB_DOMAIN: &str = "com.microsoft";
 
 /// The broadcast of two shapes (numpy rules).
 fn broadcast(a: &[usize], b: &[usize]) -> Vec<usize> {
@@ -175,6 +180,19 @@ impl Graph {
         attrs: Vec<(&str, Attr)>,
         shape: Vec<usize>,
     ) -> Val {
+        self.node_in(None, op, inputs, attrs, shape)
+    }
+
+    /// [`Graph::node`] in an operator domain (`None`: the default ONNX domain).
+    fn node_in(
+        &mut self,
+        domain: Option<&str>,
+        op: &str,
+        inputs: &[&str],
+        attrs: Vec<(&str, Attr)>,
+        shape: Vec<usize>,
+    ) -> Val {
+        self.uses_contrib |= domain == Some(CONTRIB_DOMAIN);
         let name = self.fresh(op);
         *self.op_counts.entry(op.to_owned()).or_default() += 1;
         self.nodes.push(NodeProto {
@@ -183,9 +201,26 @@ impl Graph {
             name: Some(name.clone()),
             op_type: Some(op.to_owned()),
             attribute: attrs.into_iter().map(|(n, v)| attribute(n, v)).collect(),
-            domain: None,
+            domain: domain.map(str::to_owned),
         });
         Val { name, shape }
+    }
+
+    /// ONNX Runtime's fused `com.microsoft.MultiHeadAttention` on projected `q [B, Lq, D]`,
+    /// `k`, `v [B, Lk, D]` with `heads` heads and the default scale 1 / sqrt(D / heads):
+    /// softmax(q k^T / sqrt(d)) v per head, concatenated, `[B, Lq, D]`. Counted as the two
+    /// matrix products it replaces.
+    pub fn multi_head_attention(&mut self, q: &Val, k: &Val, v: &Val, heads: usize) -> Val {
+        let (b, lq, d) = (q.shape[0], q.shape[1], q.shape[2]);
+        let lk = k.shape[1];
+        self.flops += 2 * 2 * (b * lq * lk * d) as u64;
+        self.node_in(
+            Some(CONTRIB_DOMAIN),
+            "MultiHeadAttention",
+            &[&q.name, &k.name, &v.name],
+            vec![("num_heads", Attr::Int(heads as i64))],
+            vec![b, lq, d],
+        )
     }
 
     /// A float constant (a weight: counted in [`Graph::parameters`]).
@@ -514,6 +549,7 @@ impl Graph {
             parameters: self.parameters,
             flops: self.flops,
             op_counts: self.op_counts,
+            uses_contrib: self.uses_contrib,
         };
         let graph = GraphProto {
             node: self.nodes,
@@ -540,6 +576,9 @@ pub struct GraphStats {
     pub flops: u64,
     /// Nodes per operator type.
     pub op_counts: BTreeMap<String, usize>,
+    /// Whether the graph holds ONNX Runtime contrib operators (`com.microsoft`), so that
+    /// only ONNX Runtime can run it.
+    pub uses_contrib: bool,
 }
 
 #[cfg(test)]

@@ -24,7 +24,7 @@
 //! device.seed(0);
 //! let cfg = StsuConfig::tiny();
 //! let net = cfg.init(&device);
-//! let exported = onnx::export(&net, &cfg, &onnx::ExportOptions { input_size: None })?;
+//! let exported = onnx::export(&net, &cfg, &onnx::ExportOptions::default())?;
 //! assert_eq!(exported.model.graph.as_ref().map(|g| g.output.len()), Some(6));
 //! assert!(exported.stats.flops > 0);
 //! let bytes = exported.to_bytes();
@@ -46,8 +46,8 @@ pub use engine::{
     EngineOptions, HostArray, OrtEngine, OrtError, default_library_path, gemm_gflops,
 };
 pub use export::{
-    ExportOptions, Exported, INPUTS, IR_VERSION, META_CONFIG, META_FLOPS, META_INPUT_SIZE, OPSET,
-    OUTPUTS, export, matmul_model,
+    AttentionOps, ExportOptions, Exported, INPUTS, IR_VERSION, META_CONFIG, META_FLOPS,
+    META_INPUT_SIZE, OPSET, OUTPUTS, export, matmul_model,
 };
 pub use fold::{ConvWeights, conv_weights};
 pub use graph::GraphStats;

@@ -36,8 +36,7 @@ fn tiny_graph_is_well_formed() {
     let dev = Device::flex();
     let cfg = StsuConfig::tiny();
     let net = network(&cfg, &dev, 5);
-    let exported =
-        onnx::export(&net, &cfg, &onnx::ExportOptions { input_size: None }).expect("exports");
+    let exported = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect("exports");
     let model = ModelProto::decode(exported.to_bytes().as_slice()).expect("decodes");
     assert_eq!(model, exported.model);
     assert_eq!(model.opset_import.len(), 1);
@@ -155,6 +154,7 @@ fn flops_follow_the_presets() {
             cfg,
             &onnx::ExportOptions {
                 input_size: Some(size),
+                ..Default::default()
             },
         )
         .expect("exports")
@@ -180,8 +180,7 @@ fn unsupported_settings_name_the_module() {
     let cfg = StsuConfig::tiny();
     let mut net = cfg.init(&dev);
     net.input_proj.padding = PaddingConfig2d::Same;
-    let err = onnx::export(&net, &cfg, &onnx::ExportOptions { input_size: None })
-        .expect_err("Same padding");
+    let err = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect_err("Same padding");
     assert_eq!(
         err.to_string(),
         "cannot export to ONNX: input_proj: `Same` padding (only explicit and valid padding are exported)"
@@ -189,8 +188,7 @@ fn unsupported_settings_name_the_module() {
 
     let mut net = cfg.init(&dev);
     net.transformer.encoder.layers[0].self_attn.quiet_softmax = true;
-    let err = onnx::export(&net, &cfg, &onnx::ExportOptions { input_size: None })
-        .expect_err("quiet softmax");
+    let err = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect_err("quiet softmax");
     assert!(
         err.to_string()
             .contains("transformer.encoder.layers.0.self_attn: quiet softmax"),
@@ -203,8 +201,7 @@ fn written_atomically_and_write_errors_name_the_file() {
     let dev = Device::flex();
     let cfg = StsuConfig::tiny();
     let net = cfg.init(&dev);
-    let exported =
-        onnx::export(&net, &cfg, &onnx::ExportOptions { input_size: None }).expect("exports");
+    let exported = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect("exports");
     let tmp = tempfile::tempdir().expect("tempdir");
     let path = tmp.path().join("tiny.onnx");
     onnx::write_model(&path, &exported).expect("writes");

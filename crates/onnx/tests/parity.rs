@@ -32,7 +32,12 @@ fn outputs(o: StsuOutput) -> Vec<(Vec<usize>, Vec<f32>)> {
 /// wrong graph would show, the largest change of burn's output between two different
 /// batches (other images, traffic sides flipped).
 #[cfg(feature = "ort")]
-fn parity(cfg: &StsuConfig, size: [usize; 2], seed: u64) -> Vec<(f32, f32)> {
+fn parity(
+    cfg: &StsuConfig,
+    size: [usize; 2],
+    seed: u64,
+    attention: onnx::AttentionOps,
+) -> Vec<(f32, f32)> {
     let dev = Device::flex();
     let net = network(cfg, &dev, seed);
     let exported = onnx::export(
@@ -40,6 +45,7 @@ fn parity(cfg: &StsuConfig, size: [usize; 2], seed: u64) -> Vec<(f32, f32)> {
         cfg,
         &onnx::ExportOptions {
             input_size: Some(size),
+            attention,
         },
     )
     .expect("exports");
@@ -105,8 +111,54 @@ fn tiny_preset_matches_burn() {
     #[cfg(feature = "ort")]
     {
         let cfg = StsuConfig::tiny();
-        check("tiny", &parity(&cfg, cfg.input_size, 21));
+        check(
+            "tiny",
+            &parity(&cfg, cfg.input_size, 21, onnx::AttentionOps::Portable),
+        );
     }
+}
+
+/// ONNX Runtime's fused `MultiHeadAttention` (the contrib domain is declared) computes
+/// what burn's attention computes, in the encoder and in both decoder attentions.
+#[test]
+fn fused_attention_matches_burn() {
+    let cfg = StsuConfig::tiny();
+    let net = network(&cfg, &Device::flex(), 23);
+    let fused = onnx::ExportOptions {
+        attention: onnx::AttentionOps::OrtFused,
+        ..Default::default()
+    };
+    let exported = onnx::export(&net, &cfg, &fused).expect("exports");
+    let mha = exported.stats.op_counts.get("MultiHeadAttention").copied();
+    let layers = cfg.transformer.num_encoder_layers + 2 * cfg.transformer.num_decoder_layers;
+    assert_eq!(mha, Some(layers), "one fused node per attention");
+    assert_eq!(exported.stats.op_counts.get("Softmax"), None);
+    let domains: Vec<_> = exported
+        .model
+        .opset_import
+        .iter()
+        .filter_map(|o| o.domain.clone())
+        .collect();
+    assert!(domains.iter().any(|d| d == "com.microsoft"), "{domains:?}");
+    let portable = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect("exports");
+    assert_eq!(
+        portable.model.opset_import.len(),
+        1,
+        "portable: the ONNX domain only"
+    );
+    assert_eq!(
+        exported.stats.flops, portable.stats.flops,
+        "the same FLOPs counted"
+    );
+
+    if ort_library("fused_attention_matches_burn").is_none() {
+        return;
+    }
+    #[cfg(feature = "ort")]
+    check(
+        "tiny, fused attention",
+        &parity(&cfg, cfg.input_size, 23, onnx::AttentionOps::OrtFused),
+    );
 }
 
 #[test]
@@ -125,7 +177,10 @@ fn other_backbones_and_output_stride_8_match_burn() {
                 .with_output_stride(8),
         );
         os8.lane_head.classifier_layers = 1;
-        check("tiny, ResNet bottleneck OS 8", &parity(&os8, [72, 120], 31));
+        check(
+            "tiny, ResNet bottleneck OS 8",
+            &parity(&os8, [72, 120], 31, onnx::AttentionOps::Portable),
+        );
         // MobileNetV2 (ReLU6, depthwise convolutions, inverted residuals) with the image-only
         // and BEV-only encodings.
         let mut mnv2 = StsuConfig::tiny();
@@ -134,15 +189,21 @@ fn other_backbones_and_output_stride_8_match_burn() {
         mnv2.position.log = false;
         check(
             "tiny, MobileNetV2 x0.25, BEV encoding",
-            &parity(&mnv2, [64, 112], 41),
+            &parity(&mnv2, [64, 112], 41, onnx::AttentionOps::Portable),
         );
         let mut image = StsuConfig::tiny();
         image.position.kind = model::position::PositionEncodingKind::Image;
-        check("tiny, image encoding", &parity(&image, [64, 96], 51));
+        check(
+            "tiny, image encoding",
+            &parity(&image, [64, 96], 51, onnx::AttentionOps::Portable),
+        );
         // The decoder started from the query embeddings.
         let mut qtgt = StsuConfig::tiny();
         qtgt.transformer.query_as_target = true;
-        check("tiny, query as target", &parity(&qtgt, [64, 112], 61));
+        check(
+            "tiny, query as target",
+            &parity(&qtgt, [64, 112], 61, onnx::AttentionOps::Portable),
+        );
     }
 }
 
@@ -157,6 +218,11 @@ fn small_preset_at_reduced_input_matches_burn() {
     #[cfg(feature = "ort")]
     check(
         "small at 224 x 400",
-        &parity(&StsuConfig::small(), [224, 400], 61),
+        &parity(
+            &StsuConfig::small(),
+            [224, 400],
+            61,
+            onnx::AttentionOps::Portable,
+        ),
     );
 }

@@ -40,8 +40,7 @@ fn python_onnxruntime_matches_burn() {
     let dev = Device::flex();
     let cfg = StsuConfig::tiny();
     let net = network(&cfg, &dev, 71);
-    let exported =
-        onnx::export(&net, &cfg, &onnx::ExportOptions { input_size: None }).expect("exports");
+    let exported = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect("exports");
     let tmp = tempfile::tempdir().expect("tempdir");
     let model_path = tmp.path().join("tiny.onnx");
     onnx::write_model(&model_path, &exported).expect("writes");
