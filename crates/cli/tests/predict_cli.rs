@@ -19,6 +19,30 @@ fn tiny_refine(dir: &Path, cfg: &RefineConfig) {
     model::refine::save(dir, &cfg.init(&device), cfg).expect("save the refinement net");
 }
 
+/// `bevgraph predict` of checkpoint `ck` on every sample of the dataset `ds` into `out`.
+fn predict_all(ck: &Path, ds: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "predict",
+        "--checkpoint",
+        s(ck),
+        "--dataset",
+        s(ds),
+        "--split",
+        "all",
+        "--out",
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    bevgraph(&args)
+}
+
+/// `bevgraph eval` of the predictions `pred` against every sample of the dataset `ds`.
+fn eval_all(ds: &Path, pred: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["eval", "--gt", s(ds), "--split", "all", "--pred", s(pred)];
+    args.extend_from_slice(extra);
+    bevgraph(&args)
+}
+
 /// A 2-sample synthetic dataset in `dir`.
 fn synth(dir: &Path) {
     ok(bevgraph(&[
@@ -45,21 +69,12 @@ fn dataset_in_scored_predictions_out() {
     );
     tiny_checkpoint(&ck);
     synth(&ds);
-    let run = ok(bevgraph(&[
-        "predict",
-        "--checkpoint",
-        s(&ck),
-        "--dataset",
-        s(&ds),
-        "--split",
-        "all",
-        "--batch",
-        "1",
-        "--out",
-        s(&pred),
-        "--viz",
-        s(&viz),
-    ]));
+    let run = ok(predict_all(
+        &ck,
+        &ds,
+        &pred,
+        &["--batch", "1", "--viz", s(&viz)],
+    ));
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(stdout.contains("predicted 2 scenes"), "{stdout}");
     assert!(stdout.contains("images/s"), "{stdout}");
@@ -76,15 +91,7 @@ fn dataset_in_scored_predictions_out() {
         assert!(img.width() > 160 && img.height() >= 90, "{}", png.display());
     }
 
-    ok(bevgraph(&[
-        "eval",
-        "--gt",
-        s(&ds),
-        "--split",
-        "all",
-        "--pred",
-        s(&pred),
-    ]));
+    ok(eval_all(&ds, &pred, &[]));
 }
 
 #[test]
@@ -368,21 +375,7 @@ fn the_refinement_net_writes_semantic_maps() {
     tiny_refine(&run.join("refine/last"), &refine_cfg);
     synth(&ds);
     let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
-    let predict = |out: &Path, extra: &[&str]| {
-        let mut args = vec![
-            "predict",
-            "--checkpoint",
-            s(&ck),
-            "--dataset",
-            s(&ds),
-            "--split",
-            "all",
-            "--out",
-            s(out),
-        ];
-        args.extend_from_slice(extra);
-        bevgraph(&args)
-    };
+    let predict = |out: &Path, extra: &[&str]| predict_all(&ck, &ds, out, extra);
     let pred = tmp.path().join("pred.jsonl");
     let pictures = tmp.path().join("pictures");
     let out = ok(predict(&pred, &["--viz", s(&pictures)]));
@@ -418,17 +411,7 @@ fn the_refinement_net_writes_semantic_maps() {
 
     // eval scores the maps beside the raw boxes, in the table and the report.
     let report = tmp.path().join("report");
-    let run = ok(bevgraph(&[
-        "eval",
-        "--gt",
-        s(&ds),
-        "--split",
-        "all",
-        "--pred",
-        s(&pred),
-        "--report",
-        s(&report),
-    ]));
+    let run = ok(eval_all(&ds, &pred, &["--report", s(&report)]));
     let table = String::from_utf8_lossy(&run.stdout);
     assert!(table.contains("\nrefined "), "{table}");
     let html = std::fs::read_to_string(report.join("index.html")).expect("the report");
