@@ -67,29 +67,13 @@ impl CellCounts {
     /// estimate every cell `i` (row-major, `row * cols + col`) where `predicted(i)` holds;
     /// cells outside `s.visible` are not counted. `s.pred` is not read.
     pub fn add_dense(&mut self, class: usize, s: &ObjectSample, predicted: impl Fn(usize) -> bool) {
-        let cols = s.cols;
-        let mut gt = vec![false; s.rows * cols];
-        for o in s.gt.iter().filter(|o| o.class == class) {
-            for (row, c0, c1) in o.cells.iter() {
-                let base = row as usize * cols;
-                gt[base + c0 as usize..=base + c1 as usize].fill(true);
-            }
-        }
         let (mut tp, mut fp, mut fn_) = (0u64, 0u64, 0u64);
-        for (i, &g) in gt.iter().enumerate() {
-            if s.visible
-                .as_ref()
-                .is_some_and(|m| !m.get(i / cols, i % cols))
-            {
-                continue;
-            }
-            match (g, predicted(i)) {
-                (true, true) => tp += 1,
-                (false, true) => fp += 1,
-                (true, false) => fn_ += 1,
-                (false, false) => {}
-            }
-        }
+        visit_visible(s, class, |i, g| match (g, predicted(i)) {
+            (true, true) => tp += 1,
+            (false, true) => fp += 1,
+            (true, false) => fn_ += 1,
+            (false, false) => {}
+        });
         self.tp[class] += tp;
         self.fp[class] += fp;
         self.fn_[class] += fn_;
@@ -116,6 +100,24 @@ impl CellCounts {
             .collect();
         let mean = iou.iter().sum::<f64>() / iou.len().max(1) as f64;
         (iou, mean)
+    }
+}
+
+/// Calls `f(i, in_gt)` for every visible cell `i` (row-major) of sample `s`, `in_gt` when a
+/// GT box of `class` covers it.
+fn visit_visible(s: &ObjectSample, class: usize, mut f: impl FnMut(usize, bool)) {
+    let cols = s.cols;
+    let mut gt = vec![false; s.rows * cols];
+    for o in s.gt.iter().filter(|o| o.class == class) {
+        for (row, c0, c1) in o.cells.iter() {
+            let base = row as usize * cols;
+            gt[base + c0 as usize..=base + c1 as usize].fill(true);
+        }
+    }
+    for (i, &g) in gt.iter().enumerate() {
+        if s.visible.as_ref().is_none_or(|m| m.get(i / cols, i % cols)) {
+            f(i, g);
+        }
     }
 }
 
@@ -378,6 +380,10 @@ pub struct RefinedAccumulator {
     epsilon: f64,
     counts: CellCounts,
     with_map: u64,
+    /// Per class, over the visible cells of the samples with a map: the sum of the stored
+    /// values and the number of cells, on GT cells of the class (`[0]`) and elsewhere (`[1]`).
+    value_sums: Vec<[u64; 2]>,
+    value_cells: Vec<[u64; 2]>,
 }
 
 impl RefinedAccumulator {
@@ -394,6 +400,8 @@ impl RefinedAccumulator {
             epsilon: cfg.epsilon,
             counts: CellCounts::new(cfg.classes.len()),
             with_map: 0,
+            value_sums: vec![[0; 2]; cfg.classes.len()],
+            value_cells: vec![[0; 2]; cfg.classes.len()],
         }
     }
 
@@ -409,9 +417,16 @@ impl RefinedAccumulator {
             });
             let t = self.thresholds[c];
             match plane {
-                Some(p) => self
-                    .counts
-                    .add_dense(c, s, |i| SemanticMap::probability(p[i]) > t),
+                Some(p) => {
+                    self.counts
+                        .add_dense(c, s, |i| SemanticMap::probability(p[i]) > t);
+                    let (sums, cells) = (&mut self.value_sums[c], &mut self.value_cells[c]);
+                    visit_visible(s, c, |i, g| {
+                        let k = usize::from(!g);
+                        sums[k] += u64::from(p[i]);
+                        cells[k] += 1;
+                    });
+                }
                 None => self.counts.add_dense(c, s, |_| false),
             }
         }
@@ -421,11 +436,28 @@ impl RefinedAccumulator {
     pub fn merge(&mut self, o: &RefinedAccumulator) {
         self.counts.merge(&o.counts);
         self.with_map += o.with_map;
+        for (a, b) in self
+            .value_sums
+            .iter_mut()
+            .zip(&o.value_sums)
+            .chain(self.value_cells.iter_mut().zip(&o.value_cells))
+        {
+            a[0] += b[0];
+            a[1] += b[1];
+        }
     }
 
     /// Divides once and returns the metrics.
     pub fn finish(&self) -> RefinedMetrics {
         let (iou, miou) = self.counts.iou(self.epsilon);
+        let mean = |k: usize| -> Vec<f64> {
+            self.value_sums
+                .iter()
+                .zip(&self.value_cells)
+                // One stored unit stands for probability(1).
+                .map(|(s, n)| s[k] as f64 / n[k].max(1) as f64 * SemanticMap::probability(1))
+                .collect()
+        };
         RefinedMetrics {
             classes: self.classes.clone(),
             thresholds: self.thresholds.clone(),
@@ -433,6 +465,8 @@ impl RefinedAccumulator {
             miou,
             cells: self.counts.clone(),
             samples_with_map: self.with_map,
+            mean_probability_gt: mean(0),
+            mean_probability_other: mean(1),
         }
     }
 }
@@ -452,6 +486,13 @@ pub struct RefinedMetrics {
     pub cells: CellCounts,
     /// Scored samples whose prediction had a map (the others predicted nothing).
     pub samples_with_map: u64,
+    /// Per class, the map's mean probability of the class on the visible cells of its GT
+    /// boxes (samples with a map; 0 without such cells): with
+    /// [`RefinedMetrics::mean_probability_other`], whether the map separates the class
+    /// at all, whatever the threshold.
+    pub mean_probability_gt: Vec<f64>,
+    /// The same on every other visible cell.
+    pub mean_probability_other: Vec<f64>,
 }
 
 /// Instance precision / recall per IoU threshold, pooled over classes and per class.
@@ -782,6 +823,17 @@ mod tests {
         assert_eq!(m.iou[bus], 40.0 / (40.0 + EPS));
         assert_eq!(m.miou, (m.iou[CAR] + m.iou[bus]) / 6.0);
         assert_eq!(m.samples_with_map, 1);
+        // Mean probabilities: car on its 40 GT cells (20 at 0.6, 20 at 0.45), elsewhere
+        // 10 cells at 0.9 among the other visible cells; stored values rounded.
+        let q = |p: f32| (f64::from(p) * 65535.0).round() / 65535.0;
+        let other = (ROWS * COLS - 40) as f64;
+        assert!(
+            (m.mean_probability_gt[CAR] - (20.0 * q(0.6) + 20.0 * q(0.45)) / 40.0).abs() < 1e-12
+        );
+        assert!((m.mean_probability_other[CAR] - 10.0 * q(0.9) / other).abs() < 1e-12);
+        assert!((m.mean_probability_gt[bus] - q(0.45)).abs() < 1e-12);
+        assert_eq!(m.mean_probability_other[bus], 0.0);
+        assert_eq!(m.mean_probability_gt[TRUCK], 0.0); // no truck cells, no plane
 
         // A sample without a map predicts nothing; visibility restricts the cells.
         let mut acc = RefinedAccumulator::new(&cfg);

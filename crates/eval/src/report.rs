@@ -100,6 +100,12 @@ impl Serialize for ObjectsJson<'_> {
                 thresholds: PerClass<'a, f64>,
                 samples_with_map: u64,
                 cells: Cells<'a>,
+                mean_probability: MeanProbability<'a>,
+            }
+            #[derive(Serialize)]
+            struct MeanProbability<'a> {
+                gt: PerClass<'a, f64>,
+                other: PerClass<'a, f64>,
             }
             let refined = Refined {
                 iou: PerClass(&r.classes, &r.iou),
@@ -110,6 +116,10 @@ impl Serialize for ObjectsJson<'_> {
                     tp: PerClass(&r.classes, &r.cells.tp),
                     fp: PerClass(&r.classes, &r.cells.fp),
                     fn_: PerClass(&r.classes, &r.cells.fn_),
+                },
+                mean_probability: MeanProbability {
+                    gt: PerClass(&r.classes, &r.mean_probability_gt),
+                    other: PerClass(&r.classes, &r.mean_probability_other),
                 },
             };
             m.serialize_entry("refined", &refined)?;
@@ -220,9 +230,19 @@ impl fmt::Display for Report {
                     let _ = write!(out, "{:>11}", pct(*v));
                 }
                 let _ = writeln!(out, "{:>11}", pct(r.miou));
+                for (name, v) in [
+                    ("mean p GT", &r.mean_probability_gt),
+                    ("mean p else", &r.mean_probability_other),
+                ] {
+                    let _ = write!(out, "{name:<12}");
+                    for p in v {
+                        let _ = write!(out, "{:>11}", pct(*p));
+                    }
+                    out.push('\n');
+                }
                 let _ = writeln!(
                     out,
-                    "(first row: raw boxes; refined: the semantic map at per-class thresholds, {} samples with a map)",
+                    "(first row: raw boxes; refined: the semantic map at per-class thresholds, {} samples with a map;\n mean p: the map's mean probability of the class on its GT cells and on the other visible cells)",
                     r.samples_with_map
                 );
             }
