@@ -344,7 +344,7 @@ mod imp {
                 flops / 1e9
             );
             crate::outln!(
-                "{:<22} {:>12} {:>14} {:>10} {:>16}",
+                "{:<29} {:>12} {:>14} {:>10} {:>16}",
                 "engine",
                 "batch 1 ms",
                 format!("batch {} img/s", a.batch),
@@ -360,7 +360,7 @@ mod imp {
                 let frac = flops / (r.latency_ms * 1e-3) / (peak * 1e9);
                 let ratio = torch_ms.map(|t| r.latency_ms / t);
                 crate::outln!(
-                    "{:<22} {:>12.1} {:>14.2} {:>9.0}% {:>16}",
+                    "{:<29} {:>12.1} {:>14.2} {:>9.0}% {:>16}",
                     r.engine,
                     r.latency_ms,
                     r.throughput,

@@ -102,7 +102,12 @@ fn ort_engine(args: &EngineArgs, net: Stsu, cfg: &StsuConfig) -> Result<Engine> 
             e
         }
         None => {
-            let exported = onnx::export(&net, cfg, &onnx::ExportOptions::default())
+            // Exported for ONNX Runtime only: its fused attention is the faster graph there.
+            let options_ort = onnx::ExportOptions {
+                attention: onnx::AttentionOps::OrtFused,
+                ..Default::default()
+            };
+            let exported = onnx::export(&net, cfg, &options_ort)
                 .context("exporting the checkpoint for ONNX Runtime")?;
             onnx::OrtEngine::from_bytes(&exported.to_bytes(), &options)?
         }
