@@ -162,8 +162,10 @@ impl RunDir {
         scene::write_bytes_atomic(&p, json.as_bytes()).map_err(|e| io(&p, e))
     }
 
-    /// Reads the existing log, keeping the lines of steps before `step` (a resumed run
-    /// redoes the rest); a torn last line is dropped.
+    /// Reads the existing log, keeping what the checkpoint of `step` had done: the lines of
+    /// the steps before `step` and the evaluations up to `step` included (an evaluation is
+    /// logged with the number of steps done, before the checkpoint of that step is saved).
+    /// A resumed run redoes the rest; a torn last line is dropped.
     ///
     /// # Errors
     /// [`RunError::Io`] for an unreadable log.
@@ -176,10 +178,13 @@ impl RunDir {
         self.log = text
             .lines()
             .filter(|l| {
-                serde_json::from_str::<serde_json::Value>(l)
-                    .ok()
-                    .and_then(|v| v.get("step").and_then(serde_json::Value::as_u64))
-                    .is_some_and(|s| s < step)
+                let Ok(v) = serde_json::from_str::<serde_json::Value>(l) else {
+                    return false;
+                };
+                let is_step = v.get("kind").and_then(serde_json::Value::as_str) == Some("step");
+                v.get("step")
+                    .and_then(serde_json::Value::as_u64)
+                    .is_some_and(|s| s < step || (s == step && !is_step))
             })
             .map(str::to_owned)
             .collect();
@@ -321,6 +326,30 @@ mod tests {
         let lines = std::fs::read_to_string(&p).expect("read");
         assert_eq!(lines.lines().count(), 3);
         assert!(lines.ends_with("{\"kind\":\"step\",\"step\":2}\n"));
+    }
+
+    /// Regression (found by crates/cli/tests/kill.rs): a run resumed from the checkpoint of
+    /// step 3 dropped the evaluation logged at step 3, which that checkpoint had done.
+    #[test]
+    fn log_keeps_the_evaluation_of_the_checkpoint_step() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        let mut r = RunDir::open(tmp.path(), false).expect("fresh");
+        for s in 0..5 {
+            r.log(format!("{{\"kind\":\"step\",\"step\":{s}}}"));
+            if s % 3 == 2 {
+                r.log(format!("{{\"kind\":\"eval\",\"step\":{}}}", s + 1));
+            }
+        }
+        r.flush_log().expect("flush");
+        let mut r2 = r.clone();
+        r2.load_log(3).expect("load");
+        r2.flush_log().expect("flush");
+        let lines = std::fs::read_to_string(r.path(LOG_FILE)).expect("read");
+        assert_eq!(lines.lines().count(), 4, "{lines}");
+        assert!(
+            lines.ends_with("{\"kind\":\"eval\",\"step\":3}\n"),
+            "{lines}"
+        );
     }
 
     #[test]
