@@ -154,9 +154,26 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     ) {
         cfg.pretrained = Some(PathBuf::from(dir).join(model::pretrained::MOBILENET_V2_FILE));
     }
+    // A run killed before its first checkpoint holds its train.json (and maybe the log of
+    // its first steps) but no RUN/last: resuming it is starting it again from step 0 with
+    // its own config (a resume drops the log lines after its checkpoint: here every one).
+    let resume = a.resume && train::run::has_last_checkpoint(&a.out);
+    if a.resume && !resume {
+        crate::outln!(
+            "{} has no checkpoint yet: starting the run again from step 0",
+            a.out.display()
+        );
+        for name in [train::run::LOG_FILE, train::run::CONFIG_FILE] {
+            let p = a.out.join(name);
+            if p.exists() {
+                std::fs::remove_file(&p)
+                    .with_context(|| format!("{}: cannot remove it to restart", p.display()))?;
+            }
+        }
+    }
     let opts = TrainOptions {
         run_dir: a.out.clone(),
-        resume: a.resume,
+        resume,
         stop_at: None,
     };
     let mut progress = Progress::new();

@@ -284,6 +284,12 @@ impl RunDir {
     }
 }
 
+/// Whether `dir` holds a checkpoint to resume from: `last`, or `.last.old` where a kill fell
+/// between the two renames of a swap ([`RunDir::open`] renames it back).
+pub fn has_last_checkpoint(dir: &Path) -> bool {
+    dir.join(LAST).is_dir() || dir.join(format!(".{LAST}.old")).is_dir()
+}
+
 /// Makes the renames durable (best effort: not every platform can open a directory).
 fn sync_dir(dir: &Path) {
     if let Ok(f) = std::fs::File::open(dir) {
