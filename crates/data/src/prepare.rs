@@ -399,6 +399,8 @@ pub fn run_prepare(
                 s.already_done = true;
                 s.chunks = keys.len().div_ceil(options.chunk_size);
                 s.chunks_reused = s.chunks;
+                // A run killed after its summary, before its part files were removed.
+                remove_parts(&state_dir, s.chunks)?;
                 return Ok(s);
             }
         }
@@ -524,10 +526,16 @@ pub fn run_prepare(
     let mut meta = meta;
     write_index(out, &mut meta, &records)?;
     write_json(&out.join(SUMMARY_FILE), &summary)?;
-    for c in 0..chunks.len() {
-        remove_if_exists(&part_path(&state_dir, c), false)?;
-    }
+    remove_parts(&state_dir, chunks.len())?;
     Ok(summary)
+}
+
+/// Removes the part files of a run of `chunks` chunks (the merge has read them).
+fn remove_parts(state_dir: &Path, chunks: usize) -> Result<(), DataError> {
+    for c in 0..chunks {
+        remove_if_exists(&part_path(state_dir, c), false)?;
+    }
+    Ok(())
 }
 
 /// Prepares the samples of one chunk and writes its part file.
@@ -849,6 +857,22 @@ mod tests {
         assert!(again.already_done);
         assert_eq!(src.calls.load(Ordering::Relaxed), calls, "nothing redone");
         assert_eq!(again.samples, s.samples);
+    }
+
+    /// Regression (found by crates/cli/tests/kill.rs): a run killed after its summary,
+    /// before it removed its part files, left them for good: the next run found the run
+    /// finished and returned.
+    #[test]
+    fn a_finished_run_removes_the_part_files_a_kill_left() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let src = Fake::new(tmp.path(), 4);
+        let out = tmp.path().join("out");
+        run_prepare(&src, &out, &opts(1, 2), &|_, _| {}).expect("first");
+        let part = part_path(&out.join(STATE_DIR), 1);
+        std::fs::write(&part, "{}\n").expect("a part file left by a kill");
+        let again = run_prepare(&src, &out, &opts(1, 2), &|_, _| {}).expect("again");
+        assert!(again.already_done);
+        assert!(!part.exists(), "the part file is still there");
     }
 
     #[test]
