@@ -7,12 +7,11 @@
 //! numbers across `--threads` 1 and 3 (eval_cli.rs), a seeded training run on one thread
 //! (crates/train/tests/trainer.rs).
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 mod common;
 
-use common::{ok, s, tiny_checkpoint};
+use common::{ok, s, tiny_checkpoint, tree};
 
 const GT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/eval/gt.jsonl");
 const PRED: &str = concat!(
@@ -72,24 +71,6 @@ fn eval_json_is_bit_identical_across_runs_and_thread_counts() {
             "the table differs with --threads {threads}, RAYON_NUM_THREADS={rayon}"
         );
     }
-}
-
-/// Every file under `dir` (relative path -> bytes).
-fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
-        for entry in std::fs::read_dir(dir).expect("read dir") {
-            let path = entry.expect("entry").path();
-            if path.is_dir() {
-                walk(root, &path, out);
-            } else {
-                let rel = path.strip_prefix(root).expect("inside").to_path_buf();
-                out.insert(rel, std::fs::read(&path).expect("read file"));
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
 }
 
 fn synth(out: &Path, rayon: usize) {

@@ -1,7 +1,8 @@
 //! Helpers shared by the CLI integration tests: run the built `bevgraph` and check it.
 #![allow(dead_code)] // each test crate uses a different subset
 
-use std::path::Path;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// Runs the built `bevgraph` with `args`.
@@ -32,12 +33,35 @@ pub fn s(p: &Path) -> &str {
 
 /// A tiny-preset checkpoint (random weights, seeded) in `dir`.
 pub fn tiny_checkpoint(dir: &Path) {
+    tiny_checkpoint_seeded(dir, 3);
+}
+
+/// A tiny-preset checkpoint with the random weights of `seed` in `dir`.
+pub fn tiny_checkpoint_seeded(dir: &Path, seed: u64) {
     use burn::prelude::*;
     let device = Device::flex();
-    device.seed(3);
+    device.seed(seed);
     let cfg = model::StsuConfig::tiny();
     let net = cfg.init(&device);
     model::checkpoint::save(dir, &net, &cfg).expect("save the checkpoint");
+}
+
+/// Every file under `dir` (relative path -> bytes).
+pub fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        for entry in std::fs::read_dir(dir).expect("read dir") {
+            let path = entry.expect("entry").path();
+            if path.is_dir() {
+                walk(root, &path, out);
+            } else {
+                let rel = path.strip_prefix(root).expect("inside").to_path_buf();
+                out.insert(rel, std::fs::read(&path).expect("read file"));
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
 }
 
 /// `bevgraph demo` on `n` samples with a tiny checkpoint, into `out`; returns its output.
