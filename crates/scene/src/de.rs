@@ -13,6 +13,20 @@ use crate::read::SceneKind;
 use crate::semantic::SemanticRef;
 use crate::types::{Centerline, LaneGraph, Object, Scene};
 
+/// The most centerlines a scene may hold. A road scene in the 50 m region of interest has
+/// well under a hundred, the network at most 1000 queries; the cap keeps what one scene
+/// costs bounded: its `N x N` association (10^6 entries, 8 MB) and the evaluation's
+/// pairwise work. A file asking for more is refused while it is read, before the lanes or
+/// the association are stored.
+pub const MAX_LANES: usize = 1000;
+
+/// The error for a list longer than [`MAX_LANES`] (the caller names the field).
+fn too_many<E: de::Error>(what: &str) -> E {
+    E::custom(format!(
+        "a scene holds at most {MAX_LANES} {what}, this one has more (scene::MAX_LANES: the association of N centerlines has N x N entries)"
+    ))
+}
+
 /// One segment of a field path.
 #[derive(Clone, Debug)]
 pub(crate) enum Seg {
@@ -479,6 +493,9 @@ impl<'de> Visitor<'de> for Row<'_> {
     fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
         let mut k = 0;
         loop {
+            if k == MAX_LANES && seq.next_element::<IgnoredAny>()?.is_some() {
+                return Err(too_many("association entries per row"));
+            }
             let r = seq.next_element_seed(Number);
             match at(self.0, Seg::Index(k), r)? {
                 Some(p) => self.1.push(p),
@@ -520,6 +537,9 @@ impl<'de> Visitor<'de> for Association<'_> {
         let mut flat = Vec::new();
         loop {
             let k = self.0.assoc_rows.len();
+            if k == MAX_LANES && seq.next_element::<IgnoredAny>()?.is_some() {
+                return Err(too_many("association rows"));
+            }
             let r = seq.next_element_seed(Row(self.0, &mut flat));
             match at(self.0, Seg::Index(k), r)? {
                 Some(()) => {}
@@ -615,6 +635,9 @@ impl<'de> Visitor<'de> for Lanes<'_> {
         let mut out = Vec::new();
         loop {
             let index = out.len();
+            if index == MAX_LANES && seq.next_element::<IgnoredAny>()?.is_some() {
+                return Err(too_many("centerlines"));
+            }
             let r = seq.next_element_seed(Lane { ctx: self.0, index });
             match at(self.0, Seg::Index(index), r)? {
                 Some(l) => out.push(l),

@@ -40,7 +40,30 @@ fn render(stack: &[Frame]) -> String {
 ///
 /// # Errors
 /// The reader's.
-pub fn json_path_at(mut reader: impl BufRead, line: usize, column: usize) -> io::Result<String> {
+pub fn json_path_at(reader: impl BufRead, line: usize, column: usize) -> io::Result<String> {
+    Ok(render(&frames_at(reader, line, column)?))
+}
+
+/// The path of a serde_json error in `text`, as [`json_path_at`] gives it, except for a
+/// missing field: serde_json reports it at the end of its object, after the last key read,
+/// so the path names the missing field in that object instead (`lanes.7.successors`, not
+/// the object's last key).
+pub fn json_error_path(text: &str, e: &serde_json::Error) -> String {
+    // Reading from a slice cannot fail.
+    let mut stack = frames_at(text.as_bytes(), e.line(), e.column()).unwrap_or_default();
+    let message = e.to_string();
+    let missing = message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split_once('`'))
+        .map(|(field, _)| field.to_owned());
+    if let (Some(field), Some(Frame::Object(key))) = (missing, stack.last_mut()) {
+        *key = Some(field);
+    }
+    render(&stack)
+}
+
+/// The containers open at `line` and `column` of the text read from `reader`.
+fn frames_at(mut reader: impl BufRead, line: usize, column: usize) -> io::Result<Vec<Frame>> {
     let mut stack: Vec<Frame> = Vec::new();
     // In a string: the key being read (`Some`) or a value string (`None`).
     let mut string: Option<Option<Vec<u8>>> = None;
@@ -49,7 +72,7 @@ pub fn json_path_at(mut reader: impl BufRead, line: usize, column: usize) -> io:
     loop {
         let buf = reader.fill_buf()?;
         if buf.is_empty() {
-            return Ok(render(&stack));
+            return Ok(stack);
         }
         let n = buf.len();
         for &b in buf {
@@ -60,7 +83,7 @@ pub fn json_path_at(mut reader: impl BufRead, line: usize, column: usize) -> io:
                 at_col += 1;
             }
             if at_line > line || (at_line == line && at_col >= column) {
-                return Ok(render(&stack));
+                return Ok(stack);
             }
             if let Some(key) = &mut string {
                 if escaped {
@@ -132,6 +155,17 @@ mod tests {
         assert_eq!(at_error::<Vec<Rec>>(text), "[1].timestamp");
         let text = r#"[{"token": "a", "timestamp": 1, "size": [1, "x"]}]"#;
         assert_eq!(at_error::<Vec<Rec>>(text), "[0].size[1]");
+    }
+
+    #[test]
+    fn a_missing_field_is_named_in_its_object() {
+        let text = r#"{"a": {"x": {"token": "t", "size": [1]}}}"#;
+        let e = serde_json::from_str::<
+            std::collections::BTreeMap<String, std::collections::BTreeMap<String, Rec>>,
+        >(text)
+        .expect_err("no timestamp");
+        assert_eq!(json_path_at_str(text, e.line(), e.column()), "a.x.size");
+        assert_eq!(json_error_path(text, &e), "a.x.timestamp");
     }
 
     #[test]

@@ -73,11 +73,13 @@ mod types;
 mod validate;
 mod write;
 
+pub use de::MAX_LANES;
 pub use error::{Location, SceneError, Violation};
-pub use jsonpath::{json_path_at, json_path_at_str};
+pub use jsonpath::{json_error_path, json_path_at, json_path_at_str};
 pub use merge::merge_junctions;
 pub use read::{
-    ReadOptions, ReadOutcome, SceneKind, Source, parse_scene, read_scenes, read_scenes_from_str,
+    ReadOptions, ReadOutcome, SceneBatches, SceneKind, Source, parse_scene, read_scenes,
+    read_scenes_from_str, stream_scenes,
 };
 pub use semantic::{SemanticMap, SemanticRef};
 pub use types::{Centerline, ClassList, ClassListError, LaneGraph, Object, Scene};

@@ -670,6 +670,118 @@ fn read_text(text: &str, path: &Path, opts: &ReadOptions<'_>) -> Result<ReadOutc
     Ok(reader.finish())
 }
 
+/// What [`stream_scenes`] hands each batch to: the scenes and the line each starts on.
+pub type SceneBatches<'a, E> = dyn FnMut(Vec<Scene>, &[usize]) -> Result<(), E> + 'a;
+
+/// Reads a scene file as [`read_scenes`] does (the same rules, errors and warnings), but
+/// hands its scenes to `each` in batches of at most `batch` scenes, each with the 1-based
+/// line on which it starts, instead of returning them all: a JSON Lines file is read line by
+/// line, so what is held in memory is one batch (and the tokens seen, for the uniqueness
+/// check) whatever the size of the file. A JSON array or a single-scene file is one JSON
+/// value and is read whole. Returns the warnings.
+///
+/// # Errors
+/// The first problem of the file as a [`SceneError`] (converted into `E`), or the first
+/// error `each` returns; the batches before it have been handed over.
+pub fn stream_scenes<E: From<SceneError>>(
+    path: &Path,
+    opts: &ReadOptions<'_>,
+    batch: usize,
+    each: &mut SceneBatches<'_, E>,
+) -> Result<Vec<String>, E> {
+    use std::io::BufRead;
+    let read_error = |error| SceneError::Read {
+        path: path.to_path_buf(),
+        error,
+    };
+    let file = std::fs::File::open(path).map_err(read_error)?;
+    let mut input = std::io::BufReader::with_capacity(1 << 20, file);
+    let batch = batch.max(1);
+    let mut reader = FileReader {
+        scenes: Vec::new(),
+        lines: Vec::new(),
+        tokens: HashMap::new(),
+        warnings: Warnings::default(),
+    };
+    let mut pending: Vec<(String, usize, usize)> = Vec::with_capacity(batch);
+    let mut flush =
+        |pending: &mut Vec<(String, usize, usize)>, reader: &mut FileReader| -> Result<(), E> {
+            let items: Vec<Item<'_>> = pending
+                .iter()
+                .map(|(text, line, column)| Item {
+                    text,
+                    origin: Origin {
+                        path,
+                        line: *line,
+                        column: *column,
+                        element: None,
+                    },
+                })
+                .collect();
+            let mut done = 0;
+            for (parsed, error) in parse_chunks(&items, opts, true) {
+                for p in parsed {
+                    reader.accept(p, items[done].origin)?;
+                    done += 1;
+                }
+                if let Some(e) = error {
+                    return Err(e.into());
+                }
+            }
+            drop(items);
+            pending.clear();
+            let scenes = std::mem::take(&mut reader.scenes);
+            let lines = std::mem::take(&mut reader.lines);
+            each(scenes, &lines)
+        };
+    let mut raw = Vec::new();
+    let mut line = 0;
+    loop {
+        raw.clear();
+        if input.read_until(b'\n', &mut raw).map_err(read_error)? == 0 {
+            break;
+        }
+        line += 1;
+        let mut bytes = raw.strip_suffix(b"\n").unwrap_or(&raw);
+        bytes = bytes.strip_suffix(b"\r").unwrap_or(bytes);
+        // A byte order mark is not JSON; tolerate it, and shift line-1 columns past it.
+        let bom = if line == 1 && bytes.starts_with(b"\xef\xbb\xbf") {
+            bytes = &bytes[3..];
+            3
+        } else {
+            0
+        };
+        let text = std::str::from_utf8(bytes).map_err(|e| SceneError::Utf8 {
+            location: Location {
+                path: path.to_path_buf(),
+                line,
+                column: Some(bom + e.valid_up_to() + 1),
+                element: None,
+            },
+        })?;
+        if text.trim().is_empty() {
+            continue;
+        }
+        if reader.tokens.is_empty() && pending.is_empty() && detect(text, path) != Layout::Lines {
+            // An array or one pretty-printed scene: one value, read whole.
+            drop(input);
+            let all = read_scenes(path, opts)?;
+            for (scenes, lines) in all.scenes.chunks(batch).zip(all.lines.chunks(batch)) {
+                each(scenes.to_vec(), lines)?;
+            }
+            return Ok(all.warnings);
+        }
+        pending.push((text.to_owned(), line, 1 + bom));
+        if pending.len() == batch {
+            flush(&mut pending, &mut reader)?;
+        }
+    }
+    if !pending.is_empty() {
+        flush(&mut pending, &mut reader)?;
+    }
+    Ok(reader.warnings.finish())
+}
+
 /// One scene's text and where it starts.
 struct Item<'t> {
     text: &'t str,
@@ -848,5 +960,115 @@ mod tests {
         assert_eq!(token_around("[-Infinity]", 3), "-Infinity");
         assert_eq!(token_around("", 0), "");
         assert_eq!(token_around("\"é", 2), "");
+    }
+
+    fn lanes_json(n: usize) -> String {
+        let lane = r#"{"points": [[0.0, 5.0], [0.0, 10.0], [0.0, 20.0]], "score": 0.5}"#;
+        vec![lane; n].join(", ")
+    }
+
+    /// Issue 10: a scene of 10,000 centerlines (an association of 10^8 entries) is refused
+    /// while it is read, naming the field; the cap itself is accepted.
+    #[test]
+    fn a_scene_over_max_lanes_is_refused_while_read() {
+        let classes = ClassList::paper();
+        let opts = ReadOptions::prediction(&classes);
+        let p = Path::new("pred.jsonl");
+        use crate::MAX_LANES;
+        let at_cap = format!(
+            "{{\"token\": \"a\", \"lanes\": [{}]}}",
+            lanes_json(MAX_LANES)
+        );
+        let read = read_scenes_from_str(&at_cap, p, &opts).expect("1000 lanes are accepted");
+        assert_eq!(read.scenes[0].lanes.lanes.len(), MAX_LANES);
+        let huge = format!("{{\"token\": \"a\", \"lanes\": [{}]}}", lanes_json(10_000));
+        let e = read_scenes_from_str(&huge, p, &opts)
+            .expect_err("10,000 lanes")
+            .to_string();
+        assert!(
+            e.starts_with("pred.jsonl:1:")
+                && e.contains(": lanes: a scene holds at most 1000 centerlines"),
+            "{e}"
+        );
+        let rows = vec!["[0.5]"; MAX_LANES + 1].join(", ");
+        let assoc = format!("{{\"token\": \"a\", \"association\": [{rows}]}}");
+        let e = read_scenes_from_str(&assoc, p, &opts)
+            .expect_err("1001 rows")
+            .to_string();
+        assert!(
+            e.contains(": association: a scene holds at most 1000 association rows"),
+            "{e}"
+        );
+        let row = vec!["0.5"; MAX_LANES + 1].join(", ");
+        let long = format!("{{\"token\": \"a\", \"association\": [[{row}]]}}");
+        let e = read_scenes_from_str(&long, p, &opts)
+            .expect_err("a long row")
+            .to_string();
+        assert!(
+            e.contains(": association[0]: a scene holds at most 1000 association entries per row"),
+            "{e}"
+        );
+    }
+
+    /// The streaming reader gives what `read_scenes` gives, in batches, with the same
+    /// errors; arrays are read whole.
+    #[test]
+    fn streaming_matches_the_whole_file_reader() {
+        let classes = ClassList::paper();
+        let opts = ReadOptions::prediction(&classes);
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let lines: Vec<String> = (0..7)
+            .map(|i| {
+                format!(
+                    "{{\"token\": \"t{i}\", \"lanes\": [{}], \"conf\": 1}}",
+                    lanes_json(2)
+                )
+            })
+            .collect();
+        let jsonl = tmp.path().join("p.jsonl");
+        std::fs::write(&jsonl, format!("\u{feff}{}\n\n", lines.join("\r\n"))).expect("write");
+        let array = tmp.path().join("p.json");
+        std::fs::write(&array, format!("[{}]", lines.join(",\n"))).expect("write");
+        for path in [&jsonl, &array] {
+            let whole = read_scenes(path, &opts).expect("read");
+            let (mut scenes, mut starts, mut batches) = (Vec::new(), Vec::new(), 0);
+            let warnings = stream_scenes::<SceneError>(path, &opts, 3, &mut |s, l| {
+                assert!(s.len() <= 3 && s.len() == l.len());
+                scenes.extend(s);
+                starts.extend_from_slice(l);
+                batches += 1;
+                Ok(())
+            })
+            .expect("stream");
+            assert_eq!(scenes, whole.scenes, "{}", path.display());
+            assert_eq!(starts, whole.lines);
+            assert_eq!(warnings, whole.warnings);
+            assert_eq!(batches, 3);
+        }
+        // The errors of the whole-file reader, with their lines and columns.
+        let bad = tmp.path().join("bad.jsonl");
+        let mut text = lines[..4].join("\n");
+        text.push_str("\n{\"token\": \"t1\"}\n\u{ff}");
+        std::fs::write(&bad, &text).expect("write");
+        let whole = read_scenes(&bad, &opts).expect_err("duplicate").to_string();
+        let streamed = stream_scenes::<SceneError>(&bad, &opts, 2, &mut |_, _| Ok(()))
+            .expect_err("duplicate")
+            .to_string();
+        assert_eq!(streamed, whole);
+        assert!(
+            whole.starts_with(&format!("{}:5: token: duplicate token", bad.display())),
+            "{whole}"
+        );
+        let full = std::fs::read(&jsonl).expect("read");
+        let cut = full[..full.len() - 30].to_vec(); // line 7 cut short
+        let utf8 = [&full[..], b"{\"token\": \"\xff\"}"].concat(); // line 9 not UTF-8
+        for bytes in [cut, utf8] {
+            std::fs::write(&bad, &bytes).expect("write");
+            let whole = read_scenes(&bad, &opts).expect_err("bad").to_string();
+            let streamed = stream_scenes::<SceneError>(&bad, &opts, 2, &mut |_, _| Ok(()))
+                .expect_err("bad")
+                .to_string();
+            assert_eq!(streamed, whole);
+        }
     }
 }

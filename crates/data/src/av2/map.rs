@@ -184,7 +184,7 @@ impl Av2Map {
             bad(
                 Some(e.line()),
                 Some(e.column()),
-                scene::json_path_at_str(text, e.line(), e.column()),
+                scene::json_error_path(text, &e),
                 format!("not an Argoverse 2 map archive: {e}"),
             )
         })?;
