@@ -14,6 +14,41 @@ use crate::transformer::TransformerConfig;
 /// The names [`StsuConfig::preset`] knows.
 pub const PRESETS: [&str; 3] = ["tiny", "small", "large"];
 
+/// The largest sizes [`StsuConfig::validate`] accepts: far above the paper's network
+/// (`d_model` 256, 100 queries, 3 control points, a 448 x 800 input) and any preset, low
+/// enough that a malformed config is refused before it allocates gigabytes.
+pub const SIZE_LIMITS: SizeLimits = SizeLimits {
+    width: 4096.0,
+    layers: 64.0,
+    queries: 1000.0,
+    control_points: 64.0,
+    input_side: 4096.0,
+    backbone_width: 512.0,
+    width_mult: 8.0,
+    transformer_params: 5e8,
+};
+
+/// See [`SIZE_LIMITS`].
+#[derive(Clone, Copy, Debug)]
+pub struct SizeLimits {
+    /// Channels of a layer: `d_model`, ASPP channels, head widths (`d_ff`: 4 times this).
+    pub width: f64,
+    /// Layers of a stack, attention heads, blocks per ResNet stage.
+    pub layers: f64,
+    /// Centerline or object queries, classes.
+    pub queries: f64,
+    /// Bezier control points per centerline.
+    pub control_points: f64,
+    /// Input image side and ASPP rates (pixels).
+    pub input_side: f64,
+    /// ResNet base width (torchvision's is 64).
+    pub backbone_width: f64,
+    /// MobileNetV2 width multiplier.
+    pub width_mult: f64,
+    /// Weights of the transformer (encoder plus decoder).
+    pub transformer_params: f64,
+}
+
 /// Why a configuration cannot be built.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ConfigError {
@@ -161,11 +196,151 @@ impl StsuConfig {
             .map_err(|e| ConfigError::Invalid(format!("classes: {e}")))
     }
 
+    /// Refuses sizes no network of this kind has (see [`SIZE_LIMITS`]), before anything
+    /// is allocated: a malformed or hostile `config.json` asking for, say, `d_model` 10^6
+    /// or 10^5 queries gets a message naming the setting instead of exhausting memory.
+    fn check_sizes(&self) -> Result<(), ConfigError> {
+        let t = &self.transformer;
+        let (l, o) = (&self.lane_head, &self.object_head);
+        let mut sizes: Vec<(&str, f64, f64)> = vec![
+            ("transformer.d_model", t.d_model as f64, SIZE_LIMITS.width),
+            ("transformer.d_ff", t.d_ff as f64, 4.0 * SIZE_LIMITS.width),
+            ("transformer.n_heads", t.n_heads as f64, SIZE_LIMITS.layers),
+            (
+                "transformer.num_encoder_layers",
+                t.num_encoder_layers as f64,
+                SIZE_LIMITS.layers,
+            ),
+            (
+                "transformer.num_decoder_layers",
+                t.num_decoder_layers as f64,
+                SIZE_LIMITS.layers,
+            ),
+            (
+                "num_lane_queries",
+                self.num_lane_queries as f64,
+                SIZE_LIMITS.queries,
+            ),
+            (
+                "num_object_queries",
+                self.num_object_queries as f64,
+                SIZE_LIMITS.queries,
+            ),
+            (
+                "head.aspp.channels",
+                self.head.aspp.channels as f64,
+                SIZE_LIMITS.width,
+            ),
+            (
+                "lane_head.num_control_points",
+                l.num_control_points as f64,
+                SIZE_LIMITS.control_points,
+            ),
+            ("lane_head.hidden", l.hidden as f64, SIZE_LIMITS.width),
+            (
+                "lane_head.num_layers",
+                l.num_layers as f64,
+                SIZE_LIMITS.layers,
+            ),
+            ("lane_head.assoc_dim", l.assoc_dim as f64, SIZE_LIMITS.width),
+            (
+                "lane_head.assoc_hidden",
+                l.assoc_hidden as f64,
+                SIZE_LIMITS.width,
+            ),
+            (
+                "lane_head.assoc_layers",
+                l.assoc_layers as f64,
+                SIZE_LIMITS.layers,
+            ),
+            (
+                "lane_head.classifier_hidden",
+                l.classifier_hidden as f64,
+                SIZE_LIMITS.width,
+            ),
+            (
+                "lane_head.classifier_layers",
+                l.classifier_layers as f64,
+                SIZE_LIMITS.layers,
+            ),
+            ("object_head.hidden", o.hidden as f64, SIZE_LIMITS.width),
+            (
+                "object_head.num_layers",
+                o.num_layers as f64,
+                SIZE_LIMITS.layers,
+            ),
+            ("classes", self.classes.len() as f64, SIZE_LIMITS.queries),
+            (
+                "input_size[0]",
+                self.input_size[0] as f64,
+                SIZE_LIMITS.input_side,
+            ),
+            (
+                "input_size[1]",
+                self.input_size[1] as f64,
+                SIZE_LIMITS.input_side,
+            ),
+        ];
+        for (k, &rate) in self.head.aspp.rates.iter().enumerate() {
+            sizes.push((
+                [
+                    "head.aspp.rates[0]",
+                    "head.aspp.rates[1]",
+                    "head.aspp.rates[2]",
+                ][k],
+                rate as f64,
+                SIZE_LIMITS.input_side,
+            ));
+        }
+        match &self.backbone {
+            BackboneConfig::ResNet(r) => {
+                sizes.push(("backbone.width", r.width as f64, SIZE_LIMITS.backbone_width));
+                for (k, &n) in r.layers.iter().enumerate() {
+                    let name = [
+                        "backbone.layers[0]",
+                        "backbone.layers[1]",
+                        "backbone.layers[2]",
+                        "backbone.layers[3]",
+                    ][k];
+                    sizes.push((name, n as f64, SIZE_LIMITS.layers));
+                }
+            }
+            BackboneConfig::MobileNetV2(m) => {
+                sizes.push(("backbone.width_mult", m.width_mult, SIZE_LIMITS.width_mult));
+            }
+        }
+        for (name, value, max) in sizes {
+            // `!(value <= max)` also refuses a NaN width multiplier.
+            if !(value <= max) {
+                return Err(ConfigError::Invalid(format!(
+                    "{name} is {value}, at most {max} is accepted (a size limit of bevgraph: no network of this kind is that large)"
+                )));
+            }
+        }
+        // The transformer's weights, the largest part when d_model is: each encoder layer
+        // holds 4 d^2 + 2 d d_ff, each decoder layer 8 d^2 + 2 d d_ff (attention, feed-forward).
+        let (d, ff) = (t.d_model as f64, t.d_ff as f64);
+        let transformer = t.num_encoder_layers as f64 * (4.0 * d * d + 2.0 * d * ff)
+            + t.num_decoder_layers as f64 * (8.0 * d * d + 2.0 * d * ff);
+        if transformer > SIZE_LIMITS.transformer_params {
+            return Err(ConfigError::Invalid(format!(
+                "the transformer would hold {transformer:.3e} weights (d_model {}, d_ff {}, {} encoder and {} decoder layers), at most {:.0e} are accepted",
+                t.d_model,
+                t.d_ff,
+                t.num_encoder_layers,
+                t.num_decoder_layers,
+                SIZE_LIMITS.transformer_params
+            )));
+        }
+        Ok(())
+    }
+
     /// Checks every setting that [`StsuConfig::init`] would otherwise panic on.
     ///
     /// # Errors
     /// [`ConfigError::Invalid`] naming the first bad setting.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.check_sizes()?;
         let bad = |msg: String| Err(ConfigError::Invalid(msg));
         let os = self.backbone.output_stride();
         if !matches!(os, 8 | 16) {
@@ -268,6 +443,39 @@ mod tests {
         );
         assert_eq!(StsuConfig::large().transformer.num_encoder_layers, 4);
         assert_eq!(StsuConfig::small().transformer.num_decoder_layers, 3);
+    }
+
+    #[test]
+    fn huge_networks_are_refused_before_they_are_built() {
+        let wide = StsuConfig::tiny().with_transformer(
+            TransformerConfig::new()
+                .with_d_model(1_000_000)
+                .with_n_heads(8),
+        );
+        let e = wide.validate().expect_err("d_model 10^6").to_string();
+        assert!(
+            e.starts_with("transformer.d_model is 1000000, at most 4096"),
+            "{e}"
+        );
+        let many = StsuConfig::tiny().with_num_lane_queries(100_000);
+        let e = many.validate().expect_err("10^5 queries").to_string();
+        assert!(
+            e.starts_with("num_lane_queries is 100000, at most 1000"),
+            "{e}"
+        );
+        // Every field under its cap, the whole too big: the transformer's weight count.
+        let deep = StsuConfig::tiny().with_transformer(
+            TransformerConfig::new()
+                .with_d_model(4096)
+                .with_d_ff(16384)
+                .with_num_encoder_layers(64)
+                .with_num_decoder_layers(64),
+        );
+        let e = deep.validate().expect_err("3e10 weights").to_string();
+        assert!(
+            e.starts_with("the transformer would hold 3.006e10 weights"),
+            "{e}"
+        );
     }
 
     #[test]
