@@ -7,8 +7,9 @@
 //!
 //! A case may first prepare files in a scratch directory, named `{tmp}` in the manifest
 //! (and `[TMP]` in the snapshots): a tiny checkpoint, the config of another preset, a
-//! `bevgraph` run (e.g. `export-nuscenes`), a copy, an edit (`replace`), a cut
-//! (`truncate`), a removal. Big inputs are made this way instead of being committed.
+//! `bevgraph` run (e.g. `export-nuscenes`), a copy of the Argoverse 2 test log with a camera
+//! image (`av2-log`), a copy, an edit (`replace`), a cut (`truncate`), a removal. Big
+//! inputs are made this way instead of being committed.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -157,6 +158,7 @@ fn setup(step: &Value, case: &str, tmp: &Path) {
             bytes.truncate(keep);
             std::fs::write(&file, bytes).expect("write the cut file");
         }
+        "av2-log" => av2_log(&path("dir"), case),
         "remove" => {
             let p = path("path");
             std::fs::remove_file(&p)
@@ -164,6 +166,41 @@ fn setup(step: &Value, case: &str, tmp: &Path) {
         }
         other => panic!("case {case:?}: unknown setup step {other:?}"),
     }
+}
+
+/// The Argoverse 2 log of the test data (`../shared/data/av2-log`, read in place) copied
+/// into `root/val/<log>/` (so that a case can edit or cut a copy), with one camera image at
+/// the pose in the middle of the log (the test data has none).
+fn av2_log(root: &Path, case: &str) {
+    const LOG_ID: &str = "7fab2350-7eaf-3b7e-a39d-6937a4c1bede";
+    let src = Path::new(CORPUS).join("../../../shared/data/av2-log");
+    assert!(
+        src.join("city_SE3_egovehicle.feather").is_file(),
+        "case {case:?}: missing test data: {}",
+        src.display()
+    );
+    let dir = root.join("val").join(LOG_ID);
+    for sub in ["calibration", "map"] {
+        std::fs::create_dir_all(dir.join(sub)).expect("mkdir");
+        for entry in std::fs::read_dir(src.join(sub)).expect("read the test data") {
+            let from = entry.expect("entry").path();
+            let to = dir.join(sub).join(from.file_name().expect("a file name"));
+            std::fs::copy(&from, &to).expect("copy the test data");
+        }
+    }
+    for name in ["city_SE3_egovehicle.feather", "annotations.feather"] {
+        std::fs::copy(src.join(name), dir.join(name)).expect("copy the test data");
+    }
+    let poses = data::av2::EgoPoses::read(&src.join("city_SE3_egovehicle.feather"))
+        .unwrap_or_else(|e| panic!("case {case:?}: {e}"));
+    let ts = poses.timestamps[poses.timestamps.len() / 2];
+    let cams = dir.join("sensors/cameras/ring_front_center");
+    std::fs::create_dir_all(&cams).expect("mkdir");
+    // Half the camera's 1550 x 2048, as the av2 prepare test does.
+    let img = image::RgbImage::from_fn(775, 1024, |x, y| {
+        image::Rgb([(x % 251) as u8, (y % 241) as u8, 80])
+    });
+    img.save(cams.join(format!("{ts}.jpg"))).expect("jpeg");
 }
 
 /// What one case did, or why it failed.
