@@ -579,7 +579,7 @@ fn check_run(dir: &Path, reference: &BTreeMap<PathBuf, Vec<u8>>, context: &str) 
         if found.is_dir() {
             let step = checkpoint_step(&found, context);
             assert!(
-                step > 0 && step <= 12 && step % 3 == 0,
+                step > 0 && step <= 12 && step.is_multiple_of(3),
                 "{context}: {} at step {step}",
                 found.display()
             );

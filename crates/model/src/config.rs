@@ -310,8 +310,8 @@ impl StsuConfig {
             }
         }
         for (name, value, max) in sizes {
-            // `!(value <= max)` also refuses a NaN width multiplier.
-            if !(value <= max) {
+            // A NaN width multiplier is refused too (it is not <= max).
+            if value.partial_cmp(&max).is_none_or(|o| o.is_gt()) {
                 return Err(ConfigError::Invalid(format!(
                     "{name} is {value}, at most {max} is accepted (a size limit of bevgraph: no network of this kind is that large)"
                 )));
