@@ -108,8 +108,6 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         let visibility = load_visibility(&args.gt, &gt)?;
         (gt, visibility)
     };
-    let pred_read = read(&args.pred, SceneKind::Prediction, &classes)?;
-    let pred = pred_read.scenes;
     if gt.is_empty() {
         bail!("{}: no ground-truth scenes", args.gt.display());
     }
@@ -117,6 +115,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         allow_missing: args.allow_missing,
         threads: args.threads,
     };
+    // Without a report (which shows prediction scenes), stsu-v1 predictions are streamed:
+    // the memory does not grow with the prediction file.
+    if protocol.family == eval::Family::Stsu && args.report.is_none() {
+        let report = stream(args, &gt, &visibility, &classes, &protocol, &opts)?;
+        return print_and_save(args, &report);
+    }
+    let pred_read = read(&args.pred, SceneKind::Prediction, &classes)?;
+    let pred = pred_read.scenes;
     // The refined semantic maps the predictions reference, relative to their file.
     let maps = eval::MapSource {
         predictions: &args.pred,
@@ -141,17 +147,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 return Err(e).context(context);
             }
         };
-    if !args.quiet {
-        crate::out!("{report}");
-    }
-    if let Some(out) = &args.json {
-        let mut text = report.to_json_pretty();
-        text.push('\n');
-        scene::write_bytes_atomic(out, text.as_bytes())?;
-        if !args.quiet {
-            crate::outln!("\nmetrics written to {}", out.display());
-        }
-    }
+    print_and_save(args, &report)?;
     if let Some(dir) = &args.report {
         let dataset = if args.gt.is_dir() {
             Some(data::dataset::Dataset::open(&args.gt)?)
@@ -186,6 +182,77 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Prints the table (unless --quiet) and writes --json.
+fn print_and_save(args: &EvalArgs, report: &eval::Report) -> Result<()> {
+    if !args.quiet {
+        crate::out!("{report}");
+    }
+    if let Some(out) = &args.json {
+        let mut text = report.to_json_pretty();
+        text.push('\n');
+        scene::write_bytes_atomic(out, text.as_bytes())?;
+        if !args.quiet {
+            crate::outln!("\nmetrics written to {}", out.display());
+        }
+    }
+    Ok(())
+}
+
+/// Predictions read per batch by [`stream`]: what is held in memory at once.
+const STREAM_BATCH: usize = 512;
+
+/// Evaluates the prediction file as a stream ([`eval::StreamingEval`] over
+/// [`scene::stream_scenes`]): the report `evaluate_with_maps` gives, with bounded memory.
+fn stream(
+    args: &EvalArgs,
+    gt: &[Scene],
+    visibility: &[Option<Mask>],
+    classes: &ClassList,
+    protocol: &Protocol,
+    opts: &EvalOptions,
+) -> Result<eval::Report> {
+    let mut evaluation =
+        eval::StreamingEval::new(gt, visibility, Some(&args.pred), protocol, opts)?;
+    let opts_read = ReadOptions {
+        kind: SceneKind::Prediction,
+        classes,
+    };
+    let context = || {
+        format!(
+            "evaluating {} against {}",
+            args.pred.display(),
+            args.gt.display()
+        )
+    };
+    let mut before = 0; // the scenes of the earlier batches
+    let warnings = scene::stream_scenes::<anyhow::Error>(
+        &args.pred,
+        &opts_read,
+        STREAM_BATCH,
+        &mut |batch, lines| match evaluation.add(&batch, lines) {
+            Ok(()) => {
+                before += batch.len();
+                Ok(())
+            }
+            // Name the prediction file's line, which the library does not know.
+            Err(eval::EvalError::UnknownToken { token, index }) => {
+                let in_batch = index - before;
+                bail!(
+                    "{}:{}: token: {token:?} is not in the ground truth {}",
+                    args.pred.display(),
+                    lines.get(in_batch).copied().unwrap_or(index + 1),
+                    args.gt.display()
+                )
+            }
+            Err(e) => Err(anyhow::Error::new(e).context(context())),
+        },
+    )?;
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
+    evaluation.finish().with_context(context)
 }
 
 /// The class list scene files are read with under `protocol`: its scored and ignored

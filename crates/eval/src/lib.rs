@@ -210,25 +210,71 @@ impl Partial {
     }
 }
 
-fn evaluate_stsu(
-    roi: &Roi,
-    gt: &[Scene],
+impl Partial {
+    fn merge(&mut self, part: &Partial) {
+        self.lanes.merge(&part.lanes);
+        if let (Some(t), Some(p)) = (self.objects.as_mut(), part.objects.as_ref()) {
+            t.merge(p);
+        }
+        if let (Some(t), Some(p)) = (self.refined.as_mut(), part.refined.as_ref()) {
+            t.merge(p);
+        }
+    }
+
+    /// The report of the counts (protocol `stsu-v1` family), without the missing count.
+    fn report(&self, protocol: &Protocol) -> Report {
+        let (lane_metrics, connectivity) = self.lanes.finish();
+        Report {
+            protocol: protocol.name.clone(),
+            samples: self.lanes.samples(),
+            skipped_no_gt: self.lanes.skipped(),
+            missing_predictions: 0,
+            lanes: Some(lane_metrics),
+            connectivity: Some(connectivity),
+            objects: self.objects.as_ref().map(|o| {
+                let mut m = o.finish();
+                m.refined = self.refined.as_ref().map(|r| r.finish());
+                m
+            }),
+            openlane: None,
+        }
+    }
+}
+
+/// What one evaluation step reads: the ground truth, its visibility masks and the protocol.
+struct Inputs<'a> {
+    roi: &'a Roi,
+    gt: &'a [Scene],
+    visibility: &'a [Option<Mask>],
+    protocol: &'a Protocol,
+    opts: &'a EvalOptions,
+}
+
+/// The counts of the `(GT index, prediction index)` pairs `work` (`None`: no prediction),
+/// on [`EvalOptions::threads`] threads; the counts are integers, so the split does not
+/// change them.
+fn accumulate(
+    inputs: &Inputs<'_>,
     pred: &[Scene],
-    pairs: &[Option<usize>],
-    visibility: &[Option<Mask>],
+    work: &[(usize, Option<usize>)],
     maps: Option<MapSource<'_>>,
-    protocol: &Protocol,
-    opts: &EvalOptions,
-) -> Result<Report, EvalError> {
+) -> Result<Partial, EvalError> {
+    let Inputs {
+        roi,
+        gt,
+        visibility,
+        protocol,
+        opts,
+    } = *inputs;
     let lane_cfg = &protocol.lanes;
     let obj_cfg = protocol.objects.as_ref();
-    let n = gt.len();
+    let n = work.len();
     let n_threads = threads(opts, n);
     let chunk = n.div_ceil(n_threads).max(1);
-    let run = |range: std::ops::Range<usize>| -> Result<Partial, EvalError> {
+    let run = |items: &[(usize, Option<usize>)]| -> Result<Partial, EvalError> {
         let mut part = Partial::new(protocol, maps.is_some());
-        for i in range {
-            let p = pairs[i].map(|j| &pred[j]);
+        for &(i, pj) in items {
+            let p = pj.map(|j| &pred[j]);
             let sample = input::lane_sample(roi, lane_cfg, &gt[i], p)?;
             // A skipped sample is counted as such; the reference code skips its objects too.
             let skip = part.lanes.skips(&sample);
@@ -241,7 +287,7 @@ fn evaluate_stsu(
                 let sample = input::object_sample(roi, cfg, &gt[i], p, vis);
                 acc.add(&sample);
                 if let (Some(src), Some(refined)) = (maps, part.refined.as_mut()) {
-                    let map = match pairs[i] {
+                    let map = match pj {
                         Some(j) => src.load(pred, j)?,
                         None => None,
                     };
@@ -252,11 +298,9 @@ fn evaluate_stsu(
         Ok(part)
     };
     let parts: Vec<Result<Partial, EvalError>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..n_threads)
-            .map(|t| {
-                let range = (t * chunk).min(n)..((t + 1) * chunk).min(n);
-                s.spawn(move || run(range))
-            })
+        let handles: Vec<_> = work
+            .chunks(chunk)
+            .map(|items| s.spawn(move || run(items)))
             .collect();
         handles
             .into_iter()
@@ -265,30 +309,173 @@ fn evaluate_stsu(
     });
     let mut total = Partial::new(protocol, maps.is_some());
     for part in parts {
-        let part = part?;
-        total.lanes.merge(&part.lanes);
-        if let (Some(t), Some(p)) = (total.objects.as_mut(), part.objects.as_ref()) {
-            t.merge(p);
+        total.merge(&part?);
+    }
+    Ok(total)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn evaluate_stsu(
+    roi: &Roi,
+    gt: &[Scene],
+    pred: &[Scene],
+    pairs: &[Option<usize>],
+    visibility: &[Option<Mask>],
+    maps: Option<MapSource<'_>>,
+    protocol: &Protocol,
+    opts: &EvalOptions,
+) -> Result<Report, EvalError> {
+    let inputs = Inputs {
+        roi,
+        gt,
+        visibility,
+        protocol,
+        opts,
+    };
+    let work: Vec<(usize, Option<usize>)> = pairs.iter().copied().enumerate().collect();
+    Ok(accumulate(&inputs, pred, &work, maps)?.report(protocol))
+}
+
+/// An evaluation of predictions that arrive in batches ([`scene::stream_scenes`]) against
+/// ground truth held in memory: each batch is scored and dropped, so the memory does not
+/// grow with the prediction file (only a flag per GT sample is kept). The report is the
+/// one [`evaluate_with_maps`] gives on the same scenes, bit for bit: the counts are
+/// integers, whatever the order they are added in. Protocols of the `stsu` family only.
+pub struct StreamingEval<'a> {
+    roi: Roi,
+    gt: &'a [Scene],
+    visibility: &'a [Option<Mask>],
+    protocol: &'a Protocol,
+    opts: &'a EvalOptions,
+    /// The prediction file, when its semantic maps are scored.
+    maps: Option<&'a std::path::Path>,
+    by_token: std::collections::HashMap<&'a str, usize>,
+    seen: Vec<bool>,
+    received: usize,
+    any_map: bool,
+    total: Partial,
+}
+
+impl<'a> StreamingEval<'a> {
+    /// Starts an evaluation; `maps` is the prediction file when the semantic maps its
+    /// scenes reference are to be scored (paths relative to its directory).
+    ///
+    /// # Errors
+    /// [`EvalError::Unsupported`] for the OpenLane-V2 protocols (their AP ranks every
+    /// prediction at once), [`EvalError::Visibility`] for masks that do not match `gt`.
+    pub fn new(
+        gt: &'a [Scene],
+        visibility: &'a [Option<Mask>],
+        maps: Option<&'a std::path::Path>,
+        protocol: &'a Protocol,
+        opts: &'a EvalOptions,
+    ) -> Result<Self, EvalError> {
+        if protocol.family != Family::Stsu {
+            return Err(EvalError::Unsupported(format!(
+                "protocol {} ranks every prediction at once: it is not evaluated as a stream",
+                protocol.name
+            )));
         }
-        if let (Some(t), Some(p)) = (total.refined.as_mut(), part.refined.as_ref()) {
-            t.merge(p);
+        if !visibility.is_empty() && visibility.len() != gt.len() {
+            return Err(EvalError::Visibility(format!(
+                "{} visibility masks for {} ground-truth samples",
+                visibility.len(),
+                gt.len()
+            )));
+        }
+        Ok(StreamingEval {
+            roi: Roi::default(),
+            gt,
+            visibility,
+            protocol,
+            opts,
+            maps,
+            by_token: gt
+                .iter()
+                .enumerate()
+                .map(|(i, g)| (g.token.as_str(), i))
+                .collect(),
+            seen: vec![false; gt.len()],
+            received: 0,
+            any_map: false,
+            total: Partial::new(protocol, maps.is_some()),
+        })
+    }
+
+    /// Scores the next batch of predictions; `lines` holds the file line of each (for the
+    /// messages about semantic maps; may be empty).
+    ///
+    /// # Errors
+    /// [`EvalError::UnknownToken`] (its index counts the scenes of every batch so far),
+    /// [`EvalError::DuplicatePrediction`], and the errors of [`evaluate`].
+    pub fn add(&mut self, batch: &[Scene], lines: &[usize]) -> Result<(), EvalError> {
+        let mut work = Vec::with_capacity(batch.len());
+        for (j, p) in batch.iter().enumerate() {
+            let Some(&i) = self.by_token.get(p.token.as_str()) else {
+                return Err(EvalError::UnknownToken {
+                    token: p.token.clone(),
+                    index: self.received + j,
+                });
+            };
+            if std::mem::replace(&mut self.seen[i], true) {
+                return Err(EvalError::DuplicatePrediction {
+                    token: p.token.clone(),
+                });
+            }
+            work.push((i, Some(j)));
+        }
+        self.received += batch.len();
+        self.any_map |= batch.iter().any(|p| p.semantic.is_some());
+        let maps = self
+            .maps
+            .map(|predictions| MapSource { predictions, lines });
+        let part = accumulate(&self.inputs(), batch, &work, maps)?;
+        self.total.merge(&part);
+        Ok(())
+    }
+
+    fn inputs(&self) -> Inputs<'_> {
+        Inputs {
+            roi: &self.roi,
+            gt: self.gt,
+            visibility: self.visibility,
+            protocol: self.protocol,
+            opts: self.opts,
         }
     }
-    let (lane_metrics, connectivity) = total.lanes.finish();
-    Ok(Report {
-        protocol: protocol.name.clone(),
-        samples: total.lanes.samples(),
-        skipped_no_gt: total.lanes.skipped(),
-        missing_predictions: 0,
-        lanes: Some(lane_metrics),
-        connectivity: Some(connectivity),
-        objects: total.objects.as_ref().map(|o| {
-            let mut m = o.finish();
-            m.refined = total.refined.as_ref().map(|r| r.finish());
-            m
-        }),
-        openlane: None,
-    })
+
+    /// Scores the GT samples that got no prediction (as empty predictions, when allowed)
+    /// and returns the report.
+    ///
+    /// # Errors
+    /// [`EvalError::MissingPredictions`] without [`EvalOptions::allow_missing`].
+    pub fn finish(mut self) -> Result<Report, EvalError> {
+        let missing: Vec<(usize, Option<usize>)> = (0..self.gt.len())
+            .filter(|&i| !self.seen[i])
+            .map(|i| (i, None))
+            .collect();
+        if let Some(&(first, _)) = missing.first()
+            && !self.opts.allow_missing
+        {
+            return Err(EvalError::MissingPredictions {
+                count: missing.len(),
+                first: self.gt[first].token.clone(),
+            });
+        }
+        let maps = self.maps.map(|predictions| MapSource {
+            predictions,
+            lines: &[],
+        });
+        let part = accumulate(&self.inputs(), &[], &missing, maps)?;
+        self.total.merge(&part);
+        if !self.any_map {
+            // As evaluate_with_maps: no prediction referenced a map, no refined metrics.
+            self.total.refined = None;
+        }
+        let mut report = self.total.report(self.protocol);
+        report.missing_predictions = missing.len() as u64;
+        Ok(report)
+    }
 }
 
 fn evaluate_openlane(
