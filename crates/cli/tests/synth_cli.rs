@@ -1,11 +1,10 @@
 //! `bevgraph synth` end to end on tiny datasets: the files it writes (with `--preview`),
 //! determinism across runs and thread counts, and refusing to overwrite a dataset.
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 mod common;
 
-use common::ok;
+use common::{ok, tree};
 use std::process::{Command, Output};
 
 /// Runs `bevgraph synth` into `out` (3 samples, seed 5, 200 x 112) with previews in
@@ -21,24 +20,6 @@ fn synth(out: &Path, threads: usize) -> Output {
         .env_remove("RUST_LOG")
         .output()
         .expect("run bevgraph")
-}
-
-/// Every file under `dir` (relative path -> bytes).
-fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
-        for entry in std::fs::read_dir(dir).expect("read dir") {
-            let path = entry.expect("entry").path();
-            if path.is_dir() {
-                walk(root, &path, out);
-            } else {
-                let rel = path.strip_prefix(root).expect("inside").to_path_buf();
-                out.insert(rel, std::fs::read(&path).expect("read file"));
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
 }
 
 fn names_in(dir: &Path) -> Vec<String> {

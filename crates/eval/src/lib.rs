@@ -161,13 +161,7 @@ pub fn evaluate_with_maps(
     protocol: &Protocol,
     opts: &EvalOptions,
 ) -> Result<Report, EvalError> {
-    if !visibility.is_empty() && visibility.len() != gt.len() {
-        return Err(EvalError::Visibility(format!(
-            "{} visibility masks for {} ground-truth samples",
-            visibility.len(),
-            gt.len()
-        )));
-    }
+    check_visibility(gt, visibility)?;
     let pairs = input::pair_by_token(gt, pred, opts.allow_missing)?;
     let roi = Roi::default();
     let missing = pairs.iter().filter(|p| p.is_none()).count();
@@ -180,6 +174,18 @@ pub fn evaluate_with_maps(
     };
     report.missing_predictions = missing as u64;
     Ok(report)
+}
+
+/// `visibility` is empty (every cell counts) or holds one mask per GT scene.
+pub(crate) fn check_visibility(gt: &[Scene], visibility: &[Option<Mask>]) -> Result<(), EvalError> {
+    if !visibility.is_empty() && visibility.len() != gt.len() {
+        return Err(EvalError::Visibility(format!(
+            "{} visibility masks for {} ground-truth samples",
+            visibility.len(),
+            gt.len()
+        )));
+    }
+    Ok(())
 }
 
 fn threads(opts: &EvalOptions, work: usize) -> usize {
@@ -376,13 +382,7 @@ impl<'a> StreamingEval<'a> {
                 protocol.name
             )));
         }
-        if !visibility.is_empty() && visibility.len() != gt.len() {
-            return Err(EvalError::Visibility(format!(
-                "{} visibility masks for {} ground-truth samples",
-                visibility.len(),
-                gt.len()
-            )));
-        }
+        check_visibility(gt, visibility)?;
         Ok(StreamingEval {
             roi: Roi::default(),
             gt,

@@ -144,13 +144,7 @@ pub fn evaluate_per_sample(
             protocol.name
         )));
     }
-    if !visibility.is_empty() && visibility.len() != gt.len() {
-        return Err(EvalError::Visibility(format!(
-            "{} visibility masks for {} ground-truth samples",
-            visibility.len(),
-            gt.len()
-        )));
-    }
+    crate::check_visibility(gt, visibility)?;
     // Checks the pairing once, with the errors of the dataset-level evaluation.
     let pairs = crate::input::pair_by_token(gt, pred, opts.allow_missing)?;
     let one = |i: usize| -> Result<SampleMetrics, EvalError> {
