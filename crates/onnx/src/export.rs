@@ -156,11 +156,12 @@ pub fn export(
             &format!("transformer.encoder.layers.{i}"),
         )?;
     }
-    let batch_shape = e.g.shape_of(&query_pos);
     let mut tgt = if net.transformer.query_as_target {
         query_pos.clone()
     } else {
-        e.g.filled(&batch_shape, 0.0, query_pos.shape.clone())
+        // DETR's zero target, as `q - q` of the (finite) query embeddings: tract's
+        // optimiser fails on a constant-filled tensor fed to a MatMul with a symbolic batch.
+        e.g.binary("Sub", &query_pos, &query_pos)
     };
     for (i, layer) in net.transformer.decoder.layers.iter().enumerate() {
         tgt = e.decoder_layer(
@@ -350,11 +351,15 @@ impl Emitter {
 
     fn conv_bn_act(&mut self, x: &Val, m: &ConvBnAct, path: &str) -> Result<Val, ExportError> {
         let y = self.conv(x, &m.conv, &format!("{path}.conv"))?;
-        Ok(match m.activation {
-            Activation::Relu => self.relu(&y),
-            Activation::Relu6 => self.g.clip(&y, 0.0, 6.0),
-            Activation::Identity => y,
-        })
+        Ok(self.activation(&y, m.activation))
+    }
+
+    fn activation(&mut self, y: &Val, a: Activation) -> Val {
+        match a {
+            Activation::Relu => self.relu(y),
+            Activation::Relu6 => self.g.clip(y, 0.0, 6.0),
+            Activation::Identity => y.clone(),
+        }
     }
 
     fn backbone(&mut self, x: &Val, b: &Backbone) -> Result<Val, ExportError> {
@@ -470,6 +475,12 @@ impl Emitter {
         }
     }
 
+    /// The model concatenates the spatial branches with the pooled one broadcast over the
+    /// map and projects them by a 1 x 1 convolution; the graph applies the projection's
+    /// columns of the pooled branch to the `[B, C, 1, 1]` pooled features and adds them,
+    /// broadcast, to the projection of the spatial branches: the same sum without the
+    /// `Expand` (tract's optimiser fails on an expanded uniform tensor fed to a
+    /// convolution), and fewer FLOPs.
     fn aspp(&mut self, x: &Val, a: &Aspp) -> Result<Val, ExportError> {
         let p = "head.aspp";
         let pooled = self.g.reduce_mean(x, &[2, 3]);
@@ -478,12 +489,45 @@ impl Emitter {
         for (i, atrous) in a.atrous.iter().enumerate() {
             branches.push(self.conv_bn_act(x, atrous, &format!("{p}.atrous.{i}"))?);
         }
-        let like = branches[0].clone();
-        let shape = self.g.shape_of(&like);
-        branches.push(self.g.expand(&pooled, &shape, like.shape.clone()));
         let refs: Vec<&Val> = branches.iter().collect();
         let cat = self.g.concat(&refs, 1);
-        self.conv_bn_act(&cat, &a.project, &format!("{p}.project"))
+
+        let path = format!("{p}.project.conv");
+        let proj = &a.project.conv;
+        let ConvWeights {
+            shape,
+            weight,
+            bias,
+        } = conv_weights(proj, &path)?;
+        let [cout, cin, kh, kw] = shape;
+        let (spatial, pooled_c) = (cat.shape[1], pooled.shape[1]);
+        if (kh, kw) != (1, 1) || proj.groups != 1 || cin != spatial + pooled_c {
+            return Err(ExportError::Unsupported(format!(
+                "{path}: a {kh}x{kw} projection of {cin} channels (groups {}), expected 1x1 of {}",
+                proj.groups,
+                spatial + pooled_c
+            )));
+        }
+        let columns = |from: usize, to: usize| -> Vec<f32> {
+            (0..cout)
+                .flat_map(|o| weight[o * cin + from..o * cin + to].iter().copied())
+                .collect()
+        };
+        let ws = self.g.weight(
+            &format!("{path}.weight[spatial]"),
+            &[cout, spatial, 1, 1],
+            columns(0, spatial),
+        );
+        let wp = self.g.weight(
+            &format!("{path}.weight[pooled]"),
+            &[cout, pooled_c, 1, 1],
+            columns(spatial, cin),
+        );
+        let b = bias.map(|b| self.g.weight(&format!("{path}.bias"), &[cout], b));
+        let y = self.g.conv(&cat, &ws, b.as_ref(), [1, 1], [0; 4], [1, 1], 1);
+        let yp = self.g.conv(&pooled, &wp, None, [1, 1], [0; 4], [1, 1], 1);
+        let y = self.g.binary("Add", &y, &yp);
+        Ok(self.activation(&y, a.project.activation))
     }
 
     /// `[B, d, h, w]` to tokens `[B, h w, d]`.

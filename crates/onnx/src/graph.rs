@@ -27,7 +27,6 @@ pub(crate) enum Attr {
     Ints(Vec<i64>),
     Float(f32),
     Str(&'static str),
-    Tensor(TensorProto),
 }
 
 /// The builder: nodes in topological order, initializers, and the counts of what was added.
@@ -85,10 +84,6 @@ fn attribute(name: &str, value: Attr) -> AttributeProto {
         Attr::Str(s) => {
             a.r#type = Some(attribute_type::STRING);
             a.s = Some(s.as_bytes().to_vec());
-        }
-        Attr::Tensor(t) => {
-            a.r#type = Some(attribute_type::TENSOR);
-            a.t = Some(t);
         }
     }
     a
@@ -477,17 +472,6 @@ impl Graph {
     /// `Expand(x, shape)` where `shape` is a runtime shape whose tracked value is `to`.
     pub fn expand(&mut self, x: &Val, shape: &Val, to: Vec<usize>) -> Val {
         self.node("Expand", &[&x.name, &shape.name], vec![], to)
-    }
-
-    /// A float tensor of the runtime shape `shape` (tracked value `to`) filled with `value`.
-    pub fn filled(&mut self, shape: &Val, value: f32, to: Vec<usize>) -> Val {
-        let v = f32_tensor("value", &[1], &[value]);
-        self.node(
-            "ConstantOfShape",
-            &[&shape.name],
-            vec![("value", Attr::Tensor(v))],
-            to,
-        )
     }
 
     /// `Softmax` along the last axis.

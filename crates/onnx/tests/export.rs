@@ -121,12 +121,20 @@ fn tiny_graph_is_well_formed() {
         .iter()
         .filter(|n| n.op_type.as_deref() == Some("Conv"))
         .collect();
+    // ... except the ASPP projection's columns of the pooled branch, added to the
+    // projection of the spatial branches (which carries the bias).
+    let pooled = |c: &onnx::proto::NodeProto| c.input[1].contains("project.conv.weight[pooled]");
+    assert_eq!(convs.iter().filter(|c| pooled(c)).count(), 1);
     assert!(
-        convs.iter().all(|c| c.input.len() == 3),
+        convs
+            .iter()
+            .filter(|c| !pooled(c))
+            .all(|c| c.input.len() == 3),
         "a convolution without a (folded) bias"
     );
-    // tiny: stem + 4 basic blocks (2 convs each, 3 downsamples) + ASPP 6 + input_proj.
-    assert_eq!(convs.len(), 1 + 4 * 2 + 3 + 6 + 1);
+    // tiny: stem + 4 basic blocks (2 convs each, 3 downsamples) + ASPP 5 + the projection
+    // in two parts + input_proj.
+    assert_eq!(convs.len(), 1 + 4 * 2 + 3 + 5 + 2 + 1);
     assert_eq!(exported.stats.op_counts.get("Conv"), Some(&convs.len()));
 
     // The config travels with the file.
