@@ -187,7 +187,7 @@ fn check_in_tract(tract: &std::path::Path, cfg: &StsuConfig, seed: u64) {
     onnx::write_model(&model_path, &exported).expect("writes");
 
     let batch = input(cfg.input_size, &[true, false], &dev, seed + 1);
-    let inputs = vec![
+    let inputs = [
         Array::f32(onnx::INPUTS[0], host(batch.images.clone())),
         Array::f32(onnx::INPUTS[1], host(batch.intrinsics.clone())),
         Array::f32(onnx::INPUTS[2], host(batch.camera_height.clone())),
