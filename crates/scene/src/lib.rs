@@ -78,8 +78,8 @@ pub use error::{Location, SceneError, Violation};
 pub use jsonpath::{json_error_path, json_path_at, json_path_at_str};
 pub use merge::merge_junctions;
 pub use read::{
-    ReadOptions, ReadOutcome, SceneBatches, SceneKind, Source, parse_scene, read_scenes,
-    read_scenes_from_str, stream_scenes,
+    ReadOptions, ReadOutcome, STREAM_BATCH_BYTES, SceneBatches, SceneKind, Source, parse_scene,
+    read_scenes, read_scenes_from_str, stream_scenes,
 };
 pub use semantic::{SemanticMap, SemanticRef};
 pub use types::{Centerline, ClassList, ClassListError, LaneGraph, Object, Scene};

@@ -670,14 +670,20 @@ fn read_text(text: &str, path: &Path, opts: &ReadOptions<'_>) -> Result<ReadOutc
     Ok(reader.finish())
 }
 
+/// The most scene text [`stream_scenes`] gathers before it parses a batch, whatever the
+/// batch size: with large scenes (hundreds of lanes, their association) the batch is cut
+/// by size, so that the memory held stays bounded.
+pub const STREAM_BATCH_BYTES: usize = 32 << 20;
+
 /// What [`stream_scenes`] hands each batch to: the scenes and the line each starts on.
 pub type SceneBatches<'a, E> = dyn FnMut(Vec<Scene>, &[usize]) -> Result<(), E> + 'a;
 
 /// Reads a scene file as [`read_scenes`] does (the same rules, errors and warnings), but
-/// hands its scenes to `each` in batches of at most `batch` scenes, each with the 1-based
-/// line on which it starts, instead of returning them all: a JSON Lines file is read line by
-/// line, so what is held in memory is one batch (and the tokens seen, for the uniqueness
-/// check) whatever the size of the file. A JSON array or a single-scene file is one JSON
+/// hands its scenes to `each` in batches of at most `batch` scenes (and about
+/// [`STREAM_BATCH_BYTES`] of text), each with the 1-based line on which it starts, instead
+/// of returning them all: a JSON Lines file is read line by line, so what is held in memory
+/// is one batch (and the tokens seen, for the uniqueness check) whatever the size of the
+/// file. A JSON array or a single-scene file is one JSON
 /// value and is read whole. Returns the warnings.
 ///
 /// # Errors
@@ -735,7 +741,7 @@ pub fn stream_scenes<E: From<SceneError>>(
             each(scenes, &lines)
         };
     let mut raw = Vec::new();
-    let mut line = 0;
+    let (mut line, mut pending_bytes) = (0, 0);
     loop {
         raw.clear();
         if input.read_until(b'\n', &mut raw).map_err(read_error)? == 0 {
@@ -771,9 +777,11 @@ pub fn stream_scenes<E: From<SceneError>>(
             }
             return Ok(all.warnings);
         }
+        pending_bytes += text.len();
         pending.push((text.to_owned(), line, 1 + bom));
-        if pending.len() == batch {
+        if pending.len() == batch || pending_bytes >= STREAM_BATCH_BYTES {
             flush(&mut pending, &mut reader)?;
+            pending_bytes = 0;
         }
     }
     if !pending.is_empty() {
