@@ -12,6 +12,7 @@ Examples:
   target/release/bevgraph bench ort --preset small --preset large --threads 2
   target/release/bevgraph bench ort --preset small --torch-python .cache/venv-torch/bin/python \\
       --json bench-out/ort/small.json
+  target/release/bevgraph bench ort --preset small --model-config configs/model/small-resnet18.json
 
 For each preset: seeded random weights (timings do not depend on them), a random image batch
 with the nuScenes CAM_FRONT camera at --size. burn runs the model in-process (its thread pool
@@ -29,6 +30,10 @@ pub struct BenchOrtArgs {
     /// Model presets to time (tiny, small, large); repeatable.
     #[arg(long = "preset", value_name = "NAME", default_values_t = ["small".to_owned(), "large".to_owned()])]
     pub presets: Vec<String>,
+    /// Also time the network of a model config file (a checkpoint's config.json, e.g. a
+    /// ResNet backbone), named by the file's stem; repeatable.
+    #[arg(long = "model-config", value_name = "FILE")]
+    pub model_configs: Vec<PathBuf>,
     /// Input size HxW.
     #[arg(long, value_name = "HxW", default_value = "448x800", value_parser = crate::export_cmd::parse_size)]
     pub size: [usize; 2],
@@ -225,9 +230,17 @@ mod imp {
             a.threads,
             std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| cores.to_string())
         );
-        let mut report = Vec::new();
+        let mut models = Vec::new();
         for name in &a.presets {
-            let mut cfg = StsuConfig::preset(name)?;
+            models.push((name.clone(), StsuConfig::preset(name)?));
+        }
+        for path in &a.model_configs {
+            let cfg = model::checkpoint::read_config(path)?;
+            let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+            models.push((stem.unwrap_or_else(|| "config".to_owned()), cfg));
+        }
+        let mut report = Vec::new();
+        for (name, mut cfg) in models {
             cfg.input_size = a.size;
             device.seed(a.seed);
             let net: Stsu = cfg.init(&device).valid();

@@ -128,16 +128,36 @@ fn save_with(
 /// the config (e.g. weights of another preset).
 pub fn load(dir: &Path, device: &Device) -> Result<(Stsu, StsuConfig), CheckpointError> {
     let (config_path, weights_path, text) = checkpoint_files(dir, CONFIG_FILE, WEIGHTS_FILE)?;
-    let config = StsuConfig::load_binary(&text).map_err(|e| CheckpointError::Config {
-        path: config_path.clone(),
-        message: config_parse_message(&text, &e),
-    })?;
-    config
-        .validate()
-        .map_err(|e| config_error(&config_path, &e))?;
+    let config = parse_config(&config_path, &text)?;
     let mut model = config.init(device);
     read_weights(&mut model, weights_path)?;
     Ok((model, config))
+}
+
+/// Reads and validates a model config file (a checkpoint's `config.json`, or one written
+/// by hand in that format).
+///
+/// # Errors
+/// [`CheckpointError::MissingFile`] / [`CheckpointError::Io`] when it cannot be read,
+/// [`CheckpointError::Config`] naming the file for an unreadable or invalid config.
+pub fn read_config(path: &Path) -> Result<StsuConfig, CheckpointError> {
+    let text = std::fs::read(path).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => CheckpointError::MissingFile(path.to_path_buf()),
+        _ => CheckpointError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        },
+    })?;
+    parse_config(path, &text)
+}
+
+fn parse_config(path: &Path, text: &[u8]) -> Result<StsuConfig, CheckpointError> {
+    let config = StsuConfig::load_binary(text).map_err(|e| CheckpointError::Config {
+        path: path.to_path_buf(),
+        message: config_parse_message(text, &e),
+    })?;
+    config.validate().map_err(|e| config_error(path, &e))?;
+    Ok(config)
 }
 
 /// Writes a checkpoint into `dir` (created if needed) with `write`: `module`'s weights as

@@ -185,3 +185,29 @@ fn unwritable_target_fails_and_keeps_the_old_checkpoint() {
     assert_eq!(std::fs::read(&file).expect("weights"), before);
     checkpoint::load(dir.path(), &dev).expect("old checkpoint intact");
 }
+
+#[test]
+fn a_config_file_reads_alone_and_its_errors_name_it() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let path = tmp.path().join("resnet.json");
+    let mut cfg = StsuConfig::tiny();
+    cfg.backbone = BackboneConfig::ResNet(ResNetConfig::new(BlockKind::Basic, [1, 1, 1, 1]));
+    std::fs::write(&path, burn::config::config_to_json(&cfg)).expect("writes");
+    let back = checkpoint::read_config(&path).expect("reads");
+    assert_eq!(
+        burn::config::config_to_json(&back),
+        burn::config::config_to_json(&cfg)
+    );
+
+    let missing = tmp.path().join("none.json");
+    let err = checkpoint::read_config(&missing).expect_err("missing");
+    assert!(
+        matches!(err, CheckpointError::MissingFile(ref p) if p == &missing),
+        "{err}"
+    );
+    std::fs::write(&path, "{\"backbone\": 3}").expect("writes");
+    let err = checkpoint::read_config(&path)
+        .expect_err("invalid")
+        .to_string();
+    assert!(err.contains("resnet.json"), "{err}");
+}

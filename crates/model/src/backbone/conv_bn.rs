@@ -187,13 +187,17 @@ mod tests {
             .clone()
             .into_data()
             .convert::<f32>()
-            .to_vec::<f32>()
-            .unwrap();
+            .try_to_vec::<f32>()
+            .expect("f32 data");
         let want: Vec<f32> = values.iter().map(|v| v.clamp(0.0, 6.0)).collect();
         assert_eq!(got, want, "the same values, bit for bit");
         let grads = y.sum().backward();
         let g = x.grad(&grads).expect("a gradient");
-        let g = g.into_data().convert::<f32>().to_vec::<f32>().unwrap();
+        let g = g
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .expect("f32 data");
         for (v, d) in values.iter().zip(&g) {
             let expected = if *v > 0.0 && *v < 6.0 { 1.0 } else { 0.0 };
             if *v != 6.0 {
@@ -211,8 +215,8 @@ mod tests {
         let p = relu6_trainable(plain)
             .into_data()
             .convert::<f32>()
-            .to_vec::<f32>()
-            .unwrap();
+            .try_to_vec::<f32>()
+            .expect("f32 data");
         assert_eq!(p, want);
     }
 
