@@ -11,21 +11,9 @@
 mod common;
 
 use burn::prelude::*;
-use common::{heavy, host, input, max_abs_diff, network, ort_library};
+use common::{heavy, input, max_abs_diff, network, ort_library, outputs};
+use model::StsuConfig;
 use model::backbone::{BackboneConfig, MobileNetV2Config, ResNetConfig};
-use model::{StsuConfig, StsuOutput};
-
-/// The outputs in `onnx::OUTPUTS` order.
-fn outputs(o: StsuOutput) -> Vec<(Vec<usize>, Vec<f32>)> {
-    vec![
-        host(o.lanes.logits),
-        host(o.lanes.control),
-        host(o.lanes.assoc_features),
-        host(o.lanes.assoc_logits),
-        host(o.objects.logits),
-        host(o.objects.boxes),
-    ]
-}
 
 /// Exports `cfg`'s network, runs both engines on a mixed-traffic batch of 3 at `size`, and
 /// returns per output the largest difference between the engines and, as the scale a

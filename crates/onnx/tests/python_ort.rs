@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use burn::prelude::*;
-use common::{host, input, max_abs_diff, network};
+use common::{host, input, max_abs_diff, network, outputs};
 use model::StsuConfig;
 
 /// Runs the model given as argv[1] on the raw inputs in argv[2] and writes each output as
@@ -76,14 +76,7 @@ fn python_onnxruntime_matches_burn() {
     println!("{}", String::from_utf8_lossy(&out.stdout).trim());
 
     let o = net.forward(batch);
-    let reference = [
-        host(o.lanes.logits).1,
-        host(o.lanes.control).1,
-        host(o.lanes.assoc_features).1,
-        host(o.lanes.assoc_logits).1,
-        host(o.objects.logits).1,
-        host(o.objects.boxes).1,
-    ];
+    let reference: Vec<Vec<f32>> = outputs(o).into_iter().map(|(_, d)| d).collect();
     for (name, r) in onnx::OUTPUTS.iter().zip(&reference) {
         let bytes = std::fs::read(dir.join(format!("{name}.f32"))).expect("an output file");
         let got: Vec<f32> = bytes

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use burn::prelude::*;
-use common::{host, input, network};
+use common::{host, input, network, outputs};
 use model::StsuConfig;
 use model::backbone::{BackboneConfig, MobileNetV2Config};
 
@@ -199,14 +199,7 @@ fn check_in_tract(tract: &std::path::Path, cfg: &StsuConfig, seed: u64) {
         },
     ];
     let o = net.forward(batch);
-    let reference = [
-        host(o.lanes.logits),
-        host(o.lanes.control),
-        host(o.lanes.assoc_features),
-        host(o.lanes.assoc_logits),
-        host(o.objects.logits),
-        host(o.objects.boxes),
-    ];
+    let reference = outputs(o);
     let run = |outputs: &[(Vec<usize>, Vec<f32>)], file: &str| {
         let mut all: Vec<Array> = inputs.iter().map(Array::clone).collect();
         for (name, r) in onnx::OUTPUTS.iter().zip(outputs) {

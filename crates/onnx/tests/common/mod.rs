@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use burn::module::{Module, ModuleMapper, Param};
 use burn::prelude::*;
 use burn::tensor::Distribution;
-use model::{SampleCamera, Stsu, StsuConfig, StsuInput};
+use model::{SampleCamera, Stsu, StsuConfig, StsuInput, StsuOutput};
 
 /// Gives every batch norm random statistics and affine parameters (a freshly initialised
 /// one is the identity, which would hide a wrong folding).
@@ -134,4 +134,16 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
         .zip(b)
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f32::max)
+}
+
+/// The outputs as host arrays, in `onnx::OUTPUTS` order.
+pub fn outputs(o: StsuOutput) -> Vec<(Vec<usize>, Vec<f32>)> {
+    vec![
+        host(o.lanes.logits),
+        host(o.lanes.control),
+        host(o.lanes.assoc_features),
+        host(o.lanes.assoc_logits),
+        host(o.objects.logits),
+        host(o.objects.boxes),
+    ]
 }
