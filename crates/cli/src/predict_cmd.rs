@@ -339,7 +339,11 @@ pub fn run(a: &PredictArgs) -> Result<()> {
     let batch = usize::try_from(a.batch).unwrap_or(usize::MAX);
     let result: Result<()> = (|| {
         for chunk in jobs.chunks_mut(batch) {
-            let (mut out, images, probs) = predict_batch(
+            let Batch {
+                scenes: mut out,
+                images,
+                probs,
+            } = predict_batch(
                 &mut engine,
                 refiner.as_ref(),
                 &cfg.input_size,
@@ -741,8 +745,17 @@ fn camera_for(job: &Job, w: u32, h: u32) -> Pinhole {
     }
 }
 
-/// Reads, resizes and runs one batch; returns its scenes and the images at their own size
-/// (for the pictures).
+/// What one batch gave.
+struct Batch {
+    /// The post-processed scenes.
+    scenes: Vec<Scene>,
+    /// The images at their own size (for the pictures).
+    images: Vec<RgbImage>,
+    /// With a refinement net: its probabilities `[B, C + 1, R, K]`, host.
+    probs: Option<Vec<f32>>,
+}
+
+/// Reads, resizes and runs one batch.
 fn predict_batch(
     engine: &mut crate::predict_engine::Engine,
     refiner: Option<&Refiner>,
@@ -750,7 +763,7 @@ fn predict_batch(
     jobs: &mut [Job],
     device: &Device,
     post: &PostProcess,
-) -> Result<(Vec<Scene>, Vec<RgbImage>, Option<Vec<f32>>)> {
+) -> Result<Batch> {
     let [h, w] = *input_size;
     let (hu, wu) = (
         u32::try_from(h).context("input height")?,
@@ -798,7 +811,11 @@ fn predict_batch(
         _ => (engine.forward(input, device)?, None),
     };
     let tokens: Vec<&str> = jobs.iter().map(|j| j.token.as_str()).collect();
-    Ok((post.forward(&output, &tokens), originals, probs))
+    Ok(Batch {
+        scenes: post.forward(&output, &tokens),
+        images: originals,
+        probs,
+    })
 }
 
 /// A file stem for `token` ([`crate::viz_cmd::file_stem`]) not yet in `names`: `-1`, `-2`,
