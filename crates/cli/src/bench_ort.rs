@@ -14,15 +14,16 @@ Examples:
       --json bench-out/ort/small.json
   target/release/bevgraph bench ort --preset small --model-config configs/model/small-resnet18.json
 
-For each preset: seeded random weights (timings do not depend on them), a random image batch
-with the nuScenes CAM_FRONT camera at --size. burn runs the model in-process (its thread pool
-has one thread per core: RAYON_NUM_THREADS sets it); ONNX Runtime runs the graph of
-`bevgraph export` on --threads intra-op threads, portable and with `--attention ort-fused`; with --torch-python, bench/stsu_torch.py
-runs the same weights in PyTorch, fp32 and channels_last. Batch 1: the median of --runs
-forward passes after --warmup; batch --batch: the best of --batch-runs, as images/s. FLOPs
-are counted from the exported graph (2 x multiply-adds of Conv and MatMul); the peak is
-ONNX Runtime's f32 GEMM (1024^3) on the same threads, and each engine's fraction of it is
-FLOPs / latency / peak.";
+For each preset: seeded random weights (timings do not depend on them), a random image
+batch with the nuScenes CAM_FRONT camera at --size. burn runs the model in-process (its
+thread pool has one thread per core: RAYON_NUM_THREADS sets it); ONNX Runtime runs the
+graph of `bevgraph export` on --threads intra-op threads, portable and with `--attention
+ort-fused`; with --torch-python, bench/stsu_torch.py runs the same weights in PyTorch,
+fp32 and channels_last. Batch 1: the median of --runs forward passes after --warmup; batch
+--batch: the best of --batch-runs, as images/s. FLOPs are counted from the exported graph
+(2 x multiply-adds of Conv and MatMul); the peak is ONNX Runtime's best f32 GEMM (1024^3
+or 2048^3) on the same threads, and each engine's fraction of it is FLOPs / latency /
+peak.";
 
 /// Arguments of `bevgraph bench ort`.
 #[derive(Debug, Args)]
@@ -222,11 +223,17 @@ mod imp {
             intra_threads: a.threads,
             cuda: false,
         };
-        let peak = onnx::gemm_gflops(&options, 1024, 10)
-            .context("measuring the f32 GEMM peak through ONNX Runtime")?;
+        // The best of several square GEMMs: a 1024^3 product alone is not always at the
+        // machine's peak (ResNet convolutions measured faster than one).
+        let mut peak = 0.0f64;
+        for (n, runs) in [(1024, 10), (2048, 5)] {
+            let g = onnx::gemm_gflops(&options, n, runs)
+                .context("measuring the f32 GEMM peak through ONNX Runtime")?;
+            peak = peak.max(g);
+        }
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         crate::outln!(
-            "f32 peak (ONNX Runtime MatMul 1024^3, {} threads): {peak:.0} GFLOP/s; burn uses {} threads (RAYON_NUM_THREADS or all {cores} cores)",
+            "f32 peak (ONNX Runtime MatMul, best of 1024^3 and 2048^3, {} threads): {peak:.0} GFLOP/s; burn uses {} threads (RAYON_NUM_THREADS or all {cores} cores)",
             a.threads,
             std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| cores.to_string())
         );

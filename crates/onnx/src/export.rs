@@ -524,7 +524,9 @@ impl Emitter {
             columns(spatial, cin),
         );
         let b = bias.map(|b| self.g.weight(&format!("{path}.bias"), &[cout], b));
-        let y = self.g.conv(&cat, &ws, b.as_ref(), [1, 1], [0; 4], [1, 1], 1);
+        let y = self
+            .g
+            .conv(&cat, &ws, b.as_ref(), [1, 1], [0; 4], [1, 1], 1);
         let yp = self.g.conv(&pooled, &wp, None, [1, 1], [0; 4], [1, 1], 1);
         let y = self.g.binary("Add", &y, &yp);
         Ok(self.activation(&y, a.project.activation))
