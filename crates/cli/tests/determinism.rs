@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 mod common;
 
-use common::{ok, s, tiny_checkpoint, tree};
+use common::{ok, predict_all_args, s, tiny_checkpoint, tree};
 
 const GT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/eval/gt.jsonl");
 const PRED: &str = concat!(
@@ -116,19 +116,7 @@ fn synth_bytes_do_not_depend_on_rayon_threads() {
 fn predict(ck: &Path, ds: &Path, out: &Path, rayon: usize) -> Vec<u8> {
     ok(bevgraph(
         rayon,
-        &[
-            "predict",
-            "--checkpoint",
-            s(ck),
-            "--dataset",
-            s(ds),
-            "--split",
-            "all",
-            "--batch",
-            "2",
-            "--out",
-            s(out),
-        ],
+        &predict_all_args(ck, ds, out, &["--batch", "2"]),
     ));
     std::fs::read(out).expect("predictions")
 }

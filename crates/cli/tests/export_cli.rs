@@ -6,7 +6,7 @@
 use std::path::Path;
 mod common;
 
-use common::{bevgraph, ok, s};
+use common::{bevgraph, ok, predict_all_args, s};
 
 use burn::prelude::*;
 use model::StsuConfig;
@@ -126,21 +126,7 @@ fn predict_with_onnx_runtime_gives_the_burn_scenes() {
     let (ck, ds) = (tmp.path().join("ck"), tmp.path().join("ds"));
     tiny_checkpoint(&ck);
     synth(&ds);
-    let predict = |out: &Path, extra: &[&str]| {
-        let mut args = vec![
-            "predict",
-            "--checkpoint",
-            s(&ck),
-            "--dataset",
-            s(&ds),
-            "--split",
-            "all",
-            "--out",
-            s(out),
-        ];
-        args.extend_from_slice(extra);
-        bevgraph(&args)
-    };
+    let predict = |out: &Path, extra: &[&str]| bevgraph(&predict_all_args(&ck, &ds, out, extra));
     let burn_out = tmp.path().join("burn.jsonl");
     ok(predict(&burn_out, &[]));
     let ort_out = tmp.path().join("ort.jsonl");

@@ -5,7 +5,7 @@
 use std::path::Path;
 mod common;
 
-use common::{bevgraph, ok, s, tiny_checkpoint};
+use common::{bevgraph, ok, predict_all_args, s, tiny_checkpoint};
 
 use burn::prelude::*;
 use model::StsuConfig;
@@ -21,19 +21,7 @@ fn tiny_refine(dir: &Path, cfg: &RefineConfig) {
 
 /// `bevgraph predict` of checkpoint `ck` on every sample of the dataset `ds` into `out`.
 fn predict_all(ck: &Path, ds: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
-    let mut args = vec![
-        "predict",
-        "--checkpoint",
-        s(ck),
-        "--dataset",
-        s(ds),
-        "--split",
-        "all",
-        "--out",
-        s(out),
-    ];
-    args.extend_from_slice(extra);
-    bevgraph(&args)
+    bevgraph(&predict_all_args(ck, ds, out, extra))
 }
 
 /// `bevgraph eval` of the predictions `pred` against every sample of the dataset `ds`.

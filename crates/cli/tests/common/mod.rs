@@ -31,6 +31,29 @@ pub fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
+/// The arguments of `bevgraph predict` of checkpoint `ck` on every sample of the dataset
+/// `ds` into `out`, followed by `extra`.
+pub fn predict_all_args<'a>(
+    ck: &'a Path,
+    ds: &'a Path,
+    out: &'a Path,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
+    let mut args = vec![
+        "predict",
+        "--checkpoint",
+        s(ck),
+        "--dataset",
+        s(ds),
+        "--split",
+        "all",
+        "--out",
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    args
+}
+
 /// A tiny-preset checkpoint (random weights, seeded) in `dir`.
 pub fn tiny_checkpoint(dir: &Path) {
     tiny_checkpoint_seeded(dir, 3);
