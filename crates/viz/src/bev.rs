@@ -45,8 +45,8 @@ pub struct BevStyle<'a> {
     pub camera: Option<Pinhole>,
     /// The refined semantic map (predictions), drawn as a translucent overlay: each cell
     /// tinted by the class colours ([`palette::class`]) weighted by the class
-    /// probabilities ([`SEMANTIC_ALPHA`] at probability 1). Cells are mapped like the
-    /// visibility mask.
+    /// probabilities ([`semantic_alpha`]: none up to [`SEMANTIC_FLOOR`], [`SEMANTIC_ALPHA`]
+    /// at probability 1). Cells are mapped like the visibility mask.
     pub semantic: Option<&'a SemanticMap>,
     /// What to show: thresholds, edges, junction merging.
     pub selection: Selection,
@@ -176,6 +176,16 @@ fn side(metres: f64, scale: f64) -> u32 {
 /// The opacity of a semantic class at probability 1.
 pub const SEMANTIC_ALPHA: f64 = 0.75;
 
+/// Semantic probabilities at or below this are not drawn (the opacity rises linearly from 0
+/// here to [`SEMANTIC_ALPHA`] at 1): an under-confident map's small probabilities would
+/// otherwise tint the whole grid, outside the camera's view included.
+pub const SEMANTIC_FLOOR: f64 = 0.1;
+
+/// The overlay opacity of a class at probability `p` (see [`SEMANTIC_FLOOR`]).
+pub fn semantic_alpha(p: f64) -> f64 {
+    SEMANTIC_ALPHA * ((p - SEMANTIC_FLOOR) / (1.0 - SEMANTIC_FLOOR)).clamp(0.0, 1.0)
+}
+
 /// The cell `(row, col)` of a `rows x cols` raster over the ROI (row 0 the far edge) that
 /// the metric point `p` falls in: [`Roi::cell_of`] when the raster has the ROI's grid size,
 /// the raster stretched over the ROI otherwise.
@@ -206,7 +216,7 @@ fn tint(base: Rgb, map: &SemanticMap, roi: &Roi, p: Point) -> Rgb {
     let mut out = base.map(f64::from);
     for (k, name) in map.classes().iter().enumerate() {
         let Some(plane) = map.plane(k) else { continue };
-        let a = SEMANTIC_ALPHA * SemanticMap::probability(plane[r * cols + c]);
+        let a = semantic_alpha(SemanticMap::probability(plane[r * cols + c]));
         if a > 0.0 {
             let colour = palette::class(name);
             for (o, &v) in out.iter_mut().zip(&colour) {

@@ -53,7 +53,9 @@ mod select;
 #[cfg(test)]
 mod tests;
 
-pub use bev::{BevFrame, BevStyle, LaneColours, SEMANTIC_ALPHA, draw_bev};
+pub use bev::{
+    BevFrame, BevStyle, LaneColours, SEMANTIC_ALPHA, SEMANTIC_FLOOR, draw_bev, semantic_alpha,
+};
 pub use compose::{GAP, grid, row, side_by_side};
 pub use font::{caption, caption_rgba, draw_text, draw_text_rgb, text_size};
 pub use overlay::{Ground, OverlayStyle, project_lanes_onto_image, project_scene_onto_image};

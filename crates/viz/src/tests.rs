@@ -373,6 +373,8 @@ fn the_semantic_map_tints_its_cells_by_class() {
     };
     let mut probs = vec![0.0f32; 2 * n];
     probs[cell([0.0, 25.5])] = 1.0;
+    // Below the floor: not drawn.
+    probs[cell([10.0, 25.5])] = 0.08;
     probs[n + cell([5.0, 25.5])] = 0.5;
     probs[cell([-5.0, 25.5])] = 0.5;
     probs[n + cell([-5.0, 25.5])] = 0.5;
@@ -391,11 +393,14 @@ fn the_semantic_map_tints_its_cells_by_class() {
     let round = |v: [f64; 3]| v.map(|x| x.round() as u8);
     let (car, bus) = (palette::class("car"), palette::class("bus"));
     let a = SEMANTIC_ALPHA;
+    assert_eq!(semantic_alpha(1.0), a);
+    assert_eq!(semantic_alpha(SEMANTIC_FLOOR), 0.0);
     assert_eq!(
         rgb(&img, frame.to_pixel([0.0, 25.5])),
         round(blend(palette::BACKGROUND, car, a))
     );
-    let half = 0.5 * a;
+    let half = semantic_alpha(0.5);
+    assert!((half - a * 0.4 / 0.9).abs() < 1e-12);
     assert_eq!(
         rgb(&img, frame.to_pixel([5.0, 25.5])),
         round(blend(palette::BACKGROUND, bus, half))
@@ -405,7 +410,7 @@ fn the_semantic_map_tints_its_cells_by_class() {
     let mixed: [f64; 3] =
         std::array::from_fn(|i| car_then_bus[i] * (1.0 - half) + f64::from(bus[i]) * half);
     assert_eq!(rgb(&img, frame.to_pixel([-5.0, 25.5])), round(mixed));
-    // Elsewhere the background, as without a map.
+    // Elsewhere (and at 0.08) the background, as without a map.
     assert_eq!(rgb(&img, frame.to_pixel([10.0, 25.5])), palette::BACKGROUND);
     let plain = draw_bev(
         &Scene::new("t"),
