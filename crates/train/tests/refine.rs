@@ -145,6 +145,14 @@ fn config_errors_name_the_key() {
     let w = cfg.weights(&ClassList::paper()).expect("weights");
     assert_eq!(w, [3.0, 5.0, 7.0, 25.0, 25.0, 25.0, 1.0]);
     assert_eq!(cfg.hidden, 256);
+
+    let preset = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/refine/synth-small.toml"
+    );
+    let cfg = RefineTrainConfig::load(Path::new(preset)).expect("synth-small preset");
+    assert_eq!(cfg.weights(&ClassList::paper()).expect("weights"), w);
+    assert_eq!((cfg.hidden, cfg.batch_size, cfg.eval_limit), (64, 4, 300));
 }
 
 /// Whether any float parameter of `module` has a gradient in `grads`.
