@@ -265,7 +265,14 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     let openlane = Protocol::builtin("openlane-v2")?;
     let (gt, visibility) = crate::eval_cmd::read_dataset(&data, "val")?;
     let classes = crate::eval_cmd::classes_of(&stsu)?;
-    let pred = crate::eval_cmd::read(&pred_path, SceneKind::Prediction, &classes)?.scenes;
+    let pred_read = crate::eval_cmd::read(&pred_path, SceneKind::Prediction, &classes)?;
+    let pred = pred_read.scenes;
+    // The refined semantic maps predict wrote beside pred.jsonl (when the model has a
+    // refinement net), scored beside the raw boxes as `bevgraph eval` does.
+    let maps = eval::MapSource {
+        predictions: &pred_path,
+        lines: &pred_read.lines,
+    };
     let opts = EvalOptions {
         allow_missing: false,
         threads: a.threads,
@@ -277,8 +284,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             data.display()
         )
     };
-    let stsu_report =
-        eval::evaluate(&gt, &pred, &visibility, &stsu, &opts).with_context(context)?;
+    let stsu_report = eval::evaluate_with_maps(&gt, &pred, &visibility, Some(maps), &stsu, &opts)
+        .with_context(context)?;
     let ol_report =
         eval::evaluate(&gt, &pred, &visibility, &openlane, &opts).with_context(context)?;
     for (name, r) in [("stsu-v1", &stsu_report), ("openlane-v2", &ol_report)] {

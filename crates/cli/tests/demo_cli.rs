@@ -93,6 +93,13 @@ fn the_shipped_demo_model_runs_and_has_learned() {
     // three quarters of the lanes (74% on 40 samples).
     let detection = json["lanes"]["detection"].as_f64().expect("detection");
     assert!(detection > 0.5, "detection {detection}\n{stdout}");
+    // It ships its refinement net: every sample has a semantic map, scored beside the raw
+    // boxes, and the map scores better than the boxes (6.6 vs 1.0 mIoU on its val split).
+    let objects = &json["objects"];
+    let refined = &objects["refined"];
+    assert_eq!(refined["samples_with_map"].as_u64(), Some(6), "{objects}");
+    let (raw, map) = (objects["miou"].as_f64(), refined["miou"].as_f64());
+    assert!(map > raw, "refined mIoU {map:?} vs raw {raw:?}");
     let html = std::fs::read_to_string(out.join("index.html")).expect("index.html");
     assert!(
         !html.contains("has no README.md"),
