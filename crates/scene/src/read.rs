@@ -591,12 +591,7 @@ fn read_text(text: &str, path: &Path, opts: &ReadOptions<'_>) -> Result<ReadOutc
         Some(t) => (t, 3),
         None => (text, 0),
     };
-    let mut reader = FileReader {
-        scenes: Vec::new(),
-        lines: Vec::new(),
-        tokens: HashMap::new(),
-        warnings: Warnings::default(),
-    };
+    let mut reader = FileReader::new();
     if text.trim().is_empty() {
         return Ok(reader.finish());
     }
@@ -653,20 +648,13 @@ fn read_text(text: &str, path: &Path, opts: &ReadOptions<'_>) -> Result<ReadOutc
             }
         }
     }
-    let jsonl = layout == Layout::Lines;
-    let mut done = 0;
-    for (parsed, error) in parse_chunks(&items, opts, jsonl) {
-        for p in parsed {
-            reader.accept(p, items[done].origin)?;
-            done += 1;
-        }
-        if let Some(e) = error {
-            return Err(match layout {
-                Layout::Single => single_hint(e, text),
-                _ => e,
-            });
-        }
-    }
+    reader
+        .accept_items(&items, opts, layout == Layout::Lines)
+        // (one scene: no duplicate token, so an error here is its parse error)
+        .map_err(|e| match layout {
+            Layout::Single => single_hint(e, text),
+            _ => e,
+        })?;
     Ok(reader.finish())
 }
 
@@ -703,12 +691,7 @@ pub fn stream_scenes<E: From<SceneError>>(
     let file = std::fs::File::open(path).map_err(read_error)?;
     let mut input = std::io::BufReader::with_capacity(1 << 20, file);
     let batch = batch.max(1);
-    let mut reader = FileReader {
-        scenes: Vec::new(),
-        lines: Vec::new(),
-        tokens: HashMap::new(),
-        warnings: Warnings::default(),
-    };
+    let mut reader = FileReader::new();
     let mut pending: Vec<(String, usize, usize)> = Vec::with_capacity(batch);
     let mut flush =
         |pending: &mut Vec<(String, usize, usize)>, reader: &mut FileReader| -> Result<(), E> {
@@ -724,16 +707,7 @@ pub fn stream_scenes<E: From<SceneError>>(
                     },
                 })
                 .collect();
-            let mut done = 0;
-            for (parsed, error) in parse_chunks(&items, opts, true) {
-                for p in parsed {
-                    reader.accept(p, items[done].origin)?;
-                    done += 1;
-                }
-                if let Some(e) = error {
-                    return Err(e.into());
-                }
-            }
+            reader.accept_items(&items, opts, true).map_err(E::from)?;
             drop(items);
             pending.clear();
             let scenes = std::mem::take(&mut reader.scenes);
@@ -879,6 +853,36 @@ struct FileReader {
 }
 
 impl FileReader {
+    fn new() -> Self {
+        FileReader {
+            scenes: Vec::new(),
+            lines: Vec::new(),
+            tokens: HashMap::new(),
+            warnings: Warnings::default(),
+        }
+    }
+
+    /// Parses `items` ([`parse_chunks`]) and accepts their scenes in file order, up to the
+    /// first problem.
+    fn accept_items(
+        &mut self,
+        items: &[Item<'_>],
+        opts: &ReadOptions<'_>,
+        jsonl: bool,
+    ) -> Result<(), SceneError> {
+        let mut done = 0;
+        for (parsed, error) in parse_chunks(items, opts, jsonl) {
+            for p in parsed {
+                self.accept(p, items[done].origin)?;
+                done += 1;
+            }
+            if let Some(e) = error {
+                return Err(e);
+            }
+        }
+        Ok(())
+    }
+
     fn accept(&mut self, parsed: Parsed, origin: Origin<'_>) -> Result<(), SceneError> {
         let here = (origin.line, origin.element);
         if let Some(&(line, element)) = self.tokens.get(&parsed.scene.token) {
