@@ -20,11 +20,19 @@ use crate::types::{Centerline, LaneGraph, Object, Scene};
 /// the association are stored.
 pub const MAX_LANES: usize = 1000;
 
-/// The error for a list longer than [`MAX_LANES`] (the caller names the field).
-fn too_many<E: de::Error>(what: &str) -> E {
-    E::custom(format!(
-        "a scene holds at most {MAX_LANES} {what}, this one has more (scene::MAX_LANES: the association of N centerlines has N x N entries)"
-    ))
+/// Called before element `k` of a list is read: at [`MAX_LANES`], refuses the list when it
+/// has one more element (the caller names the field), without storing it.
+fn refuse_past_cap<'de, A: SeqAccess<'de>>(
+    seq: &mut A,
+    k: usize,
+    what: &str,
+) -> Result<(), A::Error> {
+    if k == MAX_LANES && seq.next_element::<IgnoredAny>()?.is_some() {
+        return Err(de::Error::custom(format!(
+            "a scene holds at most {MAX_LANES} {what}, this one has more (scene::MAX_LANES: the association of N centerlines has N x N entries)"
+        )));
+    }
+    Ok(())
 }
 
 /// One segment of a field path.
@@ -493,9 +501,7 @@ impl<'de> Visitor<'de> for Row<'_> {
     fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
         let mut k = 0;
         loop {
-            if k == MAX_LANES && seq.next_element::<IgnoredAny>()?.is_some() {
-                return Err(too_many("association entries per row"));
-            }
+            refuse_past_cap(&mut seq, k, "association entries per row")?;
             let r = seq.next_element_seed(Number);
             match at(self.0, Seg::Index(k), r)? {
                 Some(p) => self.1.push(p),
@@ -537,9 +543,7 @@ impl<'de> Visitor<'de> for Association<'_> {
         let mut flat = Vec::new();
         loop {
             let k = self.0.assoc_rows.len();
-            if k == MAX_LANES && seq.next_element::<IgnoredAny>()?.is_some() {
-                return Err(too_many("association rows"));
-            }
+            refuse_past_cap(&mut seq, k, "association rows")?;
             let r = seq.next_element_seed(Row(self.0, &mut flat));
             match at(self.0, Seg::Index(k), r)? {
                 Some(()) => {}
@@ -635,9 +639,7 @@ impl<'de> Visitor<'de> for Lanes<'_> {
         let mut out = Vec::new();
         loop {
             let index = out.len();
-            if index == MAX_LANES && seq.next_element::<IgnoredAny>()?.is_some() {
-                return Err(too_many("centerlines"));
-            }
+            refuse_past_cap(&mut seq, index, "centerlines")?;
             let r = seq.next_element_seed(Lane { ctx: self.0, index });
             match at(self.0, Seg::Index(index), r)? {
                 Some(l) => out.push(l),
