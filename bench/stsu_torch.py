@@ -899,6 +899,22 @@ class SetCriterion:
         return terms
 
 
+def freeze_leading(backbone, n):
+    """Freezes the backbone's first `n` layers as bevgraph's `Backbone::freeze_leading`:
+    no gradients, batch norms on their running statistics."""
+    if isinstance(backbone, MobileNetV2):
+        layers = list(backbone.features)[:n]
+    else:
+        stages = [[backbone.conv1, backbone.bn1]] + [
+            list(getattr(backbone, f"layer{i}")) for i in range(1, 5)
+        ]
+        layers = [m for stage in stages[:n] for m in stage]
+    for layer in layers:
+        layer.eval()  # net.train() is not called again: the flag stays
+        for p in layer.parameters():
+            p.requires_grad_(False)
+
+
 def cmd_train_bench(a):
     """Times crates/train's step on the batches `bevgraph bench train` exported."""
     torch.set_num_threads(a.threads)
@@ -907,11 +923,13 @@ def cmd_train_bench(a):
     net, cfg = load_model(directory)
     net.train()
     tcfg = json.loads((directory / "train.json").read_text())
+    freeze_leading(net.backbone, tcfg["optimizer"].get("frozen_backbone_layers", 0))
     steps = json.loads((directory / "targets.json").read_text())
     criterion = SetCriterion(tcfg, cfg.get("aux_loss", False))
     o = tcfg["optimizer"]
-    backbone = [p for k, p in net.named_parameters() if k.startswith("backbone.")]
-    rest = [p for k, p in net.named_parameters() if not k.startswith("backbone.")]
+    trained = [(k, p) for k, p in net.named_parameters() if p.requires_grad]
+    backbone = [p for k, p in trained if k.startswith("backbone.")]
+    rest = [p for k, p in trained if not k.startswith("backbone.")]
     optim = torch.optim.AdamW(
         [{"params": rest, "lr": o["lr"]}, {"params": backbone, "lr": o["backbone_lr"]}],
         betas=(o["beta1"], o["beta2"]), eps=o["epsilon"], weight_decay=o["weight_decay"],

@@ -92,6 +92,9 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
     let ad = Device::default().autodiff();
     ad.seed(cfg.seed);
     let mut model = cfg.model.init(&ad);
+    model.backbone = model
+        .backbone
+        .freeze_leading(cfg.optimizer.frozen_backbone_layers);
     let [h, w] = cfg.model.input_size;
     let name = a
         .config
@@ -112,8 +115,12 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
         );
     }
     crate::outln!(
-        "train {name}: {} trainable parameters, batch {} x 3 x {h} x {w}, burn flex, {threads} thread{} ({} batches loaded in {load_s:.1} s, not timed)",
+        "train {name}: {} parameters{}, batch {} x 3 x {h} x {w}, burn flex, {threads} thread{} ({} batches loaded in {load_s:.1} s, not timed)",
         model::num_trainable_params(&model),
+        match cfg.optimizer.frozen_backbone_layers {
+            0 => String::new(),
+            n => format!(" (the backbone's first {n} layers frozen)"),
+        },
         cfg.batch_size,
         if threads == 1 { "" } else { "s" },
         batches.len()

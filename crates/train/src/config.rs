@@ -19,7 +19,8 @@
 //!
 //! [matcher]                   # train::MatcherConfig fields
 //! [loss]                      # train::LossWeights fields
-//! [optimizer]                 # AdamW: lr, backbone_lr, weight_decay, clip_norm, betas
+//! [optimizer]                 # AdamW: lr, backbone_lr, weight_decay, clip_norm, betas,
+//!                             # frozen_backbone_layers
 //! [schedule]                  # kind = "constant" | "step" | "cosine", warmup_steps, ...
 //! [augment]                   # forward motion: probability, beta = [min, max] metres
 //! [loader]                    # threads, prefetch
@@ -88,6 +89,11 @@ pub struct OptimizerConfig {
     pub lr: f64,
     /// Learning rate of the backbone (scaled by the same schedule).
     pub backbone_lr: f64,
+    /// The backbone's first this many layers keep their (ImageNet) weights and batch-norm
+    /// statistics: no gradient, no update, no backward pass through them
+    /// ([`model::backbone::Backbone::freeze_leading`]; MobileNetV2 has 18, the stem and 17
+    /// blocks, ResNet 5, the stem and 4 stages). 0 trains the whole backbone.
+    pub frozen_backbone_layers: usize,
     /// Decoupled weight decay.
     pub weight_decay: f64,
     /// Maximum global L2 norm of the gradients (0: no clipping).
@@ -134,6 +140,7 @@ impl Default for OptimizerConfig {
         OptimizerConfig {
             lr: 1e-4,
             backbone_lr: 1e-5,
+            frozen_backbone_layers: 0,
             weight_decay: 1e-4,
             clip_norm: 0.1,
             beta1: 0.9,
@@ -438,6 +445,16 @@ impl TrainConfig {
                 format!("must be a finite number >= 0, got {backbone_lr}"),
             );
         }
+        let (frozen, layers) = (
+            self.optimizer.frozen_backbone_layers,
+            self.model.backbone.num_layers(),
+        );
+        if frozen > layers {
+            return err(
+                "optimizer.frozen_backbone_layers",
+                format!("must be at most the backbone's {layers} layers, got {frozen}"),
+            );
+        }
         self.optimizer.validate()?;
         self.schedule.validate().or_else(|(k, m)| err(&k, m))?;
         let a = &self.augment;
@@ -689,12 +706,44 @@ mod tests {
                 "steps = 1\n[model]\npreset = \"tiny\"\n[optimizer]\nlr = -1.0\n",
                 "optimizer.lr",
             ),
+            (
+                // The tiny preset's ResNet has 5 layers to freeze (the stem and 4 stages).
+                "steps = 1\n[model]\npreset = \"tiny\"\n[optimizer]\nfrozen_backbone_layers = 6\n",
+                "optimizer.frozen_backbone_layers",
+            ),
         ] {
             match parse(text) {
                 Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{text}"),
                 other => panic!("{text}: expected Invalid({key}), got {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn frozen_backbone_layers_are_bounded_by_the_backbone() {
+        let text = |n: usize, preset: &str| {
+            format!(
+                "steps = 1\n[model]\npreset = \"{preset}\"\n[optimizer]\nfrozen_backbone_layers = {n}\n"
+            )
+        };
+        let c = parse(&text(5, "tiny")).expect("all 5 ResNet layers");
+        assert_eq!(c.optimizer.frozen_backbone_layers, 5);
+        let e = parse(&text(6, "tiny")).expect_err("too many");
+        assert!(
+            e.to_string()
+                .contains("must be at most the backbone's 5 layers, got 6"),
+            "{e}"
+        );
+        parse(&text(18, "small")).expect("all 18 MobileNetV2 layers");
+        assert!(parse(&text(19, "small")).is_err());
+        assert_eq!(
+            parse(MINIMAL)
+                .expect("valid")
+                .optimizer
+                .frozen_backbone_layers,
+            0,
+            "the default trains the whole backbone"
+        );
     }
 
     #[test]

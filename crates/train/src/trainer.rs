@@ -384,6 +384,10 @@ pub fn train(
         };
         (model, state)
     };
+    // Not part of the checkpoint: a resumed run freezes the same layers again.
+    model.backbone = model
+        .backbone
+        .freeze_leading(cfg.optimizer.frozen_backbone_layers);
     run.save_config(&cfg.to_json())?;
 
     let stepper = Stepper::new(cfg, ad.clone(), total);

@@ -1,7 +1,7 @@
 //! The training loop on a tiny synthetic dataset: it trains and logs finite losses, writes
 //! `best` / `last` checkpoints that load, resumes at the right step with the same final
 //! weights as an uninterrupted run, stops on a NaN with a clear message, and overfits one
-//! small batch.
+//! small batch; frozen backbone layers stay as they were through a resume.
 
 mod common;
 
@@ -41,6 +41,33 @@ fn weights(dir: &Path) -> Vec<Vec<f32>> {
     }
     burn::module::Module::visit(&net, &mut Collect(&mut out));
     out
+}
+
+/// Every float tensor of a checkpoint with its parameter path (`backbone.ResNet.conv1.weight`).
+fn named_weights(dir: &Path) -> Vec<(String, Vec<f32>)> {
+    let (net, _) = model::checkpoint::load(dir, &Device::flex()).expect("checkpoint loads");
+    struct Collect {
+        path: Vec<String>,
+        out: Vec<(String, Vec<f32>)>,
+    }
+    impl burn::module::ModuleVisitor for Collect {
+        fn enter_module(&mut self, name: &str, _container: &str) {
+            self.path.push(name.to_owned());
+        }
+        fn exit_module(&mut self, _name: &str, _container: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+            let values = p.val().into_data().try_to_vec::<f32>().expect("f32");
+            self.out.push((self.path.join("."), values));
+        }
+    }
+    let mut c = Collect {
+        path: Vec::new(),
+        out: Vec::new(),
+    };
+    burn::module::Module::visit(&net, &mut c);
+    c.out
 }
 
 fn log_lines(run: &Path) -> Vec<serde_json::Value> {
@@ -251,5 +278,56 @@ fn overfits_one_small_batch() {
     assert!(
         l1_last < l1_first / 3.0,
         "control L1 {l1_first} -> {l1_last}"
+    );
+}
+
+#[test]
+fn frozen_backbone_layers_keep_their_weights_through_a_resume() {
+    let _serial = serial();
+    let data = dataset(8);
+    let tmp = tempfile::tempdir().expect("tmp");
+    let mut cfg = tiny_config();
+    // The tiny ResNet's stem and layer1: frozen from the start and again after the resume.
+    cfg.optimizer.frozen_backbone_layers = 2;
+    let run = tmp.path().join("run");
+    let stopped = TrainOptions {
+        stop_at: Some(1),
+        ..opts(&run, false)
+    };
+    train(&cfg, &data.dir, &stopped, &mut Silent).expect("first step");
+    let after_one = named_weights(&run.join("last"));
+    train(&cfg, &data.dir, &opts(&run, true), &mut Silent).expect("resumes");
+    let after_all = named_weights(&run.join("last"));
+    assert_eq!(after_one.len(), after_all.len());
+    let frozen = |path: &str| {
+        [
+            "backbone.ResNet.conv1",
+            "backbone.ResNet.bn1",
+            "backbone.ResNet.layer1.",
+        ]
+        .iter()
+        .any(|p| path.starts_with(p))
+    };
+    let (mut n_frozen, mut changed) = (0, Vec::new());
+    for ((path, a), (path_b, b)) in after_one.iter().zip(&after_all) {
+        assert_eq!(path, path_b);
+        if frozen(path) {
+            // Weights and the batch norms' running statistics alike.
+            assert_eq!(a, b, "{path} changed although frozen");
+            n_frozen += 1;
+        } else if a != b {
+            changed.push(path.as_str());
+        }
+    }
+    assert!(n_frozen >= 4, "{n_frozen} frozen tensors: the paths moved?");
+    assert!(
+        changed
+            .iter()
+            .any(|p| p.starts_with("backbone.ResNet.layer2.")),
+        "layer2 is trained: {changed:?}"
+    );
+    assert!(
+        changed.iter().any(|p| !p.starts_with("backbone.")),
+        "the heads are trained: {changed:?}"
     );
 }

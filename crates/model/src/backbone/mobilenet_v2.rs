@@ -18,6 +18,17 @@ const SETTINGS: [[usize; 4]; 7] = [
     [6, 320, 1, 1],
 ];
 
+/// The layers of [`MobileNetV2::features`]: the stem and one per inverted residual block.
+pub const NUM_FEATURES: usize = 1 + {
+    let mut n = 0;
+    let mut i = 0;
+    while i < SETTINGS.len() {
+        n += SETTINGS[i][2];
+        i += 1;
+    }
+    n
+};
+
 /// Index in `features` of the block whose output is the stride-4 low-level feature map.
 const LOW_LEVEL_INDEX: usize = 3;
 

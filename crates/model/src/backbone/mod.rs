@@ -67,6 +67,15 @@ impl BackboneConfig {
         }
     }
 
+    /// How many leading layers [`Backbone::freeze_leading`] can freeze: MobileNetV2's 18
+    /// `features` (the stem and 17 blocks), ResNet's 5 stages (the stem and `layer1..4`).
+    pub fn num_layers(&self) -> usize {
+        match self {
+            BackboneConfig::ResNet(_) => resnet::NUM_STAGES,
+            BackboneConfig::MobileNetV2(_) => mobilenet_v2::NUM_FEATURES,
+        }
+    }
+
     /// Channels of [`BackboneFeatures::low_level`].
     pub fn low_level_channels(&self) -> usize {
         match self {
@@ -114,6 +123,25 @@ impl Backbone {
         match self {
             Backbone::ResNet(n) => n.forward(x),
             Backbone::MobileNetV2(n) => n.forward(x),
+        }
+    }
+
+    /// The backbone with its first `n` layers (see [`BackboneConfig::num_layers`]; more are
+    /// all of them) frozen for fine-tuning: their parameters take no gradient, so training neither
+    /// updates them nor records their backward pass, and their batch norms use their
+    /// running statistics (burn's [`Module::freeze`]). The rest is unchanged.
+    pub fn freeze_leading(self, n: usize) -> Self {
+        match self {
+            Backbone::ResNet(net) => Backbone::ResNet(net.freeze_leading(n)),
+            Backbone::MobileNetV2(mut net) => {
+                net.features = net
+                    .features
+                    .into_iter()
+                    .enumerate()
+                    .map(|(i, l)| if i < n { l.freeze() } else { l })
+                    .collect();
+                Backbone::MobileNetV2(net)
+            }
         }
     }
 

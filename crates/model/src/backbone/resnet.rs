@@ -12,6 +12,9 @@ use super::basic_block::{BasicBlock, BasicBlockConfig};
 use super::bottleneck::{Bottleneck, BottleneckConfig};
 use super::conv_bn::{conv, fold_into, normalize};
 
+/// The stages of a [`ResNet`] that [`ResNet::freeze_leading`] counts: the stem, `layer1..4`.
+pub const NUM_STAGES: usize = 5;
+
 /// The residual block type of a [`ResNet`].
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
 pub enum BlockKind {
@@ -221,6 +224,30 @@ impl ResNet {
         let x = run(x, &self.layer3);
         let out = run(x, &self.layer4);
         BackboneFeatures { low_level, out }
+    }
+
+    /// The network with its first `n` of [`NUM_STAGES`] stages (the stem `conv1` + `bn1`,
+    /// then `layer1..4`) frozen: see [`super::Backbone::freeze_leading`].
+    pub fn freeze_leading(mut self, n: usize) -> Self {
+        let freeze = |v: Vec<ResBlock>| v.into_iter().map(Module::freeze).collect();
+        if n >= 1 {
+            self.conv1 = self.conv1.freeze();
+            self.bn1 = self.bn1.freeze();
+        }
+        for (i, stage) in [
+            &mut self.layer1,
+            &mut self.layer2,
+            &mut self.layer3,
+            &mut self.layer4,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            if i + 2 <= n {
+                *stage = freeze(std::mem::take(stage));
+            }
+        }
+        self
     }
 
     /// The network with every batch norm folded into its convolution, for inference (see
