@@ -17,7 +17,7 @@ Examples:
   bevgraph demo
   bevgraph demo --out /tmp/demo --samples 20
   bevgraph demo --checkpoint runs/small/best
-  bevgraph demo --train          # trains the demo model afresh first (about 30 min on 2 cores)
+  bevgraph demo --train          # trains the demo model afresh first (about an hour on 2 cores)
 
 Writes into --out: data-seed<S>-n<N>/ (the synthetic validation set; reused when it is
 already there, since the same seed gives the same bytes), pred.jsonl, metrics-stsu-v1.json,
@@ -33,6 +33,9 @@ pub const DEMO_MODEL: &str = "models/demo";
 
 /// The demo model's training config, relative to the repository root.
 pub const TRAIN_CONFIG: &str = "configs/train/synth-small.toml";
+/// The config of the demo model's refinement net (its refine stage), relative to the
+/// repository root.
+pub const REFINE_CONFIG: &str = "configs/refine/synth-small.toml";
 /// The demo model's training set: `bevgraph synth --samples 4000 --seed 7 --size 400x224
 /// --split val=0.075` (3,700 train and 300 validation samples).
 pub const TRAIN_SEED: u64 = 7;
@@ -63,8 +66,9 @@ pub struct DemoArgs {
     #[arg(long, value_name = "N", default_value_t = crate::report::DEFAULT_REPORT_SAMPLES)]
     pub report_samples: usize,
     /// Train the demo model afresh first (its training set into OUT/train-data-seed7-n4000,
-    /// `bevgraph train --config configs/train/synth-small.toml` into OUT/train-run, resumed
-    /// when interrupted) and show that one instead of the shipped model.
+    /// `bevgraph train --config configs/train/synth-small.toml` into OUT/train-run, then its
+    /// refinement net with `--stage refine --config configs/refine/synth-small.toml`, each
+    /// resumed when interrupted) and show that one instead of the shipped model.
     #[arg(long, conflicts_with = "checkpoint")]
     pub train: bool,
     /// Worker threads (0: all cores).
@@ -178,13 +182,48 @@ fn training_argv(
     (synth_argv, train_argv)
 }
 
-/// `--train`: synthesises the demo model's training set and trains it with its committed
-/// config (resuming an interrupted run in the same --out); returns the `best` checkpoint.
+/// The `train --stage refine` arguments of `--train` (resuming the stage when `resume`).
+fn refine_argv(out: &Path, config: &Path, threads: usize, resume: bool) -> Vec<String> {
+    let (data, run) = training_dirs(out);
+    let mut argv = vec![
+        "--stage".to_owned(),
+        "refine".to_owned(),
+        "--data".to_owned(),
+        path_arg(&data),
+        "--out".to_owned(),
+        path_arg(&run),
+    ];
+    if resume {
+        argv.push("--resume".into());
+    } else {
+        argv.extend(["--config".to_owned(), path_arg(config)]);
+    }
+    if threads > 0 {
+        argv.extend(["--threads".to_owned(), threads.to_string()]);
+    }
+    argv
+}
+
+/// Whether the refine stage in `refine_dir` has finished (its final evaluation is logged).
+fn refine_finished(refine_dir: &Path) -> bool {
+    std::fs::read_to_string(refine_dir.join(train::run::LOG_FILE))
+        .is_ok_and(|log| log.contains("\"kind\":\"refine_eval\""))
+}
+
+/// A committed config of the demo model, found from the working directory.
+fn demo_config(rel: &str) -> Result<PathBuf> {
+    in_repository(rel, None).with_context(|| {
+        format!("{rel}: a config of the demo model is missing (run from the repository root)")
+    })
+}
+
+/// `--train`: synthesises the demo model's training set, trains it with its committed
+/// config, then its refinement net (resuming an interrupted run or stage in the same
+/// --out); returns the `best` checkpoint (whose run holds the refinement net).
 fn train_demo_model(a: &DemoArgs) -> Result<PathBuf> {
     let t0 = Instant::now();
-    let config = in_repository(TRAIN_CONFIG, None).with_context(|| {
-        format!("{TRAIN_CONFIG}: the demo model's training config is missing (run from the repository root)")
-    })?;
+    let config = demo_config(TRAIN_CONFIG)?;
+    let refine_config = demo_config(REFINE_CONFIG)?;
     let (data, run) = training_dirs(&a.out);
     let resume = run.join("last").is_dir();
     let (synth_argv, train_argv) = training_argv(&a.out, &config, a.threads, resume);
@@ -196,11 +235,24 @@ fn train_demo_model(a: &DemoArgs) -> Result<PathBuf> {
     }
     let args: crate::train_cmd::TrainArgs = parse("train", &train_argv)?;
     crate::train_cmd::run(&args)?;
+    let refine_dir = run.join(train::refine::REFINE_DIR);
+    let refine_resume = refine_dir.join(train::run::CONFIG_FILE).exists();
+    let refine = refine_argv(&a.out, &refine_config, a.threads, refine_resume);
+    if refine_finished(&refine_dir) {
+        crate::outln!("reusing the refinement net {}", refine_dir.display());
+    } else {
+        if refine_resume {
+            crate::outln!("resuming the refine stage {}", refine_dir.display());
+        }
+        let args: crate::train_cmd::TrainArgs = parse("train", &refine)?;
+        crate::train_cmd::run(&args)?;
+    }
     crate::outln!(
-        "trained the demo model in {:.1} min (bevgraph synth {} && bevgraph train {})",
+        "trained the demo model in {:.1} min (bevgraph synth {} && bevgraph train {} && bevgraph train {})",
         t0.elapsed().as_secs_f64() / 60.0,
         synth_argv.join(" "),
-        train_argv.join(" ")
+        train_argv.join(" "),
+        refine.join(" ")
     );
     Ok(run.join("best"))
 }
@@ -417,6 +469,31 @@ mod tests {
             assert_eq!(t.resume, resume);
             assert_eq!(t.config.is_some(), !resume);
             assert_eq!(t.out, Path::new("/tmp/d/train-run"));
+            let refine = in_repository(REFINE_CONFIG, None).expect("the committed config");
+            train::refine::RefineTrainConfig::load(&refine).expect("loads");
+            let r: crate::train_cmd::TrainArgs = parse(
+                "train",
+                &refine_argv(Path::new("/tmp/d"), &refine, 2, resume),
+            )
+            .expect("refine args");
+            assert_eq!(r.stage, crate::train_cmd::TrainStage::Refine);
+            assert_eq!((r.resume, r.config.is_some()), (resume, !resume));
+            assert_eq!((r.out, r.data), (t.out, t.data));
         }
+    }
+
+    #[test]
+    fn a_refine_stage_is_finished_when_its_evaluation_is_logged() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        assert!(!refine_finished(tmp.path()), "no log");
+        let log = tmp.path().join(train::run::LOG_FILE);
+        std::fs::write(&log, "{\"kind\":\"refine_step\",\"step\":0}\n").expect("write");
+        assert!(!refine_finished(tmp.path()), "steps only");
+        std::fs::write(
+            &log,
+            "{\"kind\":\"refine_step\",\"step\":0}\n{\"kind\":\"refine_eval\",\"samples\":3}\n",
+        )
+        .expect("write");
+        assert!(refine_finished(tmp.path()));
     }
 }

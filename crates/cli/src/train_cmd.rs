@@ -25,7 +25,7 @@ learning rates, gradient norm, samples/s) and per validation (the stsu-v1 metric
 RUN/last is the latest checkpoint (with the optimizer state, for --resume) and RUN/best
 the one with the best validation M-F; both load in `bevgraph predict --checkpoint`.
 --stage refine then trains the refinement net on the frozen RUN/best (configs/refine/*.toml)
-into RUN/refine/ (train.json, log.jsonl, last/).
+into RUN/refine/ (train.json, log.jsonl, last/); with --resume it continues the stage.
 A checkpoint is replaced as a whole: a run killed at any moment resumes from its last
 checkpoint. The pretrained MobileNetV2 weights are read from
 .cache/weights/mobilenet_v2-b0353104.pth (scripts/fetch-weights.sh; the directory can be
@@ -69,10 +69,21 @@ pub enum TrainStage {
     Refine,
 }
 
-/// `--stage refine`: trains RUN/refine/ on the frozen RUN/<checkpoint>.
+/// `--stage refine`: trains RUN/refine/ on the frozen RUN/<checkpoint> (`--resume`:
+/// continues it from RUN/refine/last with its own RUN/refine/train.json).
 fn run_refine(a: &TrainArgs) -> Result<()> {
-    anyhow::ensure!(!a.resume, "--resume is not supported with --stage refine");
-    let path = a.config.clone().context("--config is required")?;
+    let refine_dir = a.out.join(train::refine::REFINE_DIR);
+    let path = if a.resume {
+        if a.config.is_some() {
+            eprintln!(
+                "note: resuming with {} (the stage's resolved config); --config is not read",
+                refine_dir.join(train::run::CONFIG_FILE).display()
+            );
+        }
+        refine_dir.join(train::run::CONFIG_FILE)
+    } else {
+        a.config.clone().context("--config is required")?
+    };
     let mut cfg = train::refine::RefineTrainConfig::load(&path)
         .with_context(|| format!("reading the refine config {}", path.display()))?;
     if let Some(n) = a.steps {
@@ -81,7 +92,8 @@ fn run_refine(a: &TrainArgs) -> Result<()> {
     if let Some(t) = a.threads {
         cfg.loader.threads = crate::resolve_threads(t);
     }
-    let summary = train::refine::train_refine(&cfg, &path, &a.data, &a.out, &mut |r| {
+    let resume = a.resume && restart_unless_checkpointed(&refine_dir)?;
+    let summary = train::refine::train_refine(&cfg, &path, &a.data, &a.out, resume, &mut |r| {
         if r.step.is_multiple_of(10) {
             crate::outln!(
                 "refine step {} loss {:.4} |g| {:.3} ({:.2} s)",
@@ -94,7 +106,8 @@ fn run_refine(a: &TrainArgs) -> Result<()> {
     })
     .with_context(|| format!("training the refinement net of {}", a.out.display()))?;
     crate::outln!(
-        "trained the refinement net for {} steps ({:.2} samples/s, last loss {:.4}) into {}",
+        "trained the refinement net, steps {}..{} ({:.2} samples/s, last loss {:.4}) into {}",
+        summary.first_step,
         summary.steps,
         summary.samples_per_s,
         summary.last_loss.unwrap_or(f64::NAN),
@@ -120,6 +133,29 @@ fn run_refine(a: &TrainArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// For `--resume` of the run (or refine stage) in `dir`: whether it has a checkpoint to
+/// resume from. A run killed before its first checkpoint holds its train.json (and maybe
+/// the log of its first steps) but no `last`: resuming it is starting it again from step 0
+/// with its own config (read before this), so its log and train.json are removed and
+/// `false` returned (a resume drops the log lines after its checkpoint: here every one).
+fn restart_unless_checkpointed(dir: &Path) -> Result<bool> {
+    if train::run::has_last_checkpoint(dir) {
+        return Ok(true);
+    }
+    crate::outln!(
+        "{} has no checkpoint yet: starting it again from step 0",
+        dir.display()
+    );
+    for name in [train::run::LOG_FILE, train::run::CONFIG_FILE] {
+        let p = dir.join(name);
+        if p.exists() {
+            std::fs::remove_file(&p)
+                .with_context(|| format!("{}: cannot remove it to restart", p.display()))?;
+        }
+    }
+    Ok(false)
 }
 
 /// Runs the training.
@@ -154,23 +190,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     ) {
         cfg.pretrained = Some(PathBuf::from(dir).join(model::pretrained::MOBILENET_V2_FILE));
     }
-    // A run killed before its first checkpoint holds its train.json (and maybe the log of
-    // its first steps) but no RUN/last: resuming it is starting it again from step 0 with
-    // its own config (a resume drops the log lines after its checkpoint: here every one).
-    let resume = a.resume && train::run::has_last_checkpoint(&a.out);
-    if a.resume && !resume {
-        crate::outln!(
-            "{} has no checkpoint yet: starting the run again from step 0",
-            a.out.display()
-        );
-        for name in [train::run::LOG_FILE, train::run::CONFIG_FILE] {
-            let p = a.out.join(name);
-            if p.exists() {
-                std::fs::remove_file(&p)
-                    .with_context(|| format!("{}: cannot remove it to restart", p.display()))?;
-            }
-        }
-    }
+    let resume = a.resume && restart_unless_checkpointed(&a.out)?;
     let opts = TrainOptions {
         run_dir: a.out.clone(),
         resume,

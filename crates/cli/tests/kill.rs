@@ -1,4 +1,5 @@
-//! Crash safety (issue 10): `bevgraph synth`, `prepare`, `train` and `predict` are killed
+//! Crash safety (issue 10): `bevgraph synth`, `prepare`, `train` (both stages) and
+//! `predict` are killed
 //! with SIGKILL at seeded random moments spread over their run time (the time of an
 //! uninterrupted run of the same command), and after every kill each file on disk is checked:
 //! absent, the old complete file, or a new complete, valid one — byte-identical to the
@@ -10,7 +11,8 @@
 //! (`RUN/.NAME.old/`) and prepare's part files; no reader takes them for outputs.
 //!
 //! The commands are then run again until one run finishes: `prepare` continues from its
-//! finished chunks, `train --resume` from `RUN/last`, `synth` and `predict` start over
+//! finished chunks, `train --resume` from `RUN/last` (the refine stage from
+//! `RUN/refine/last`), `synth` and `predict` start over
 //! (they do not resume); each chain ends with the uninterrupted run's bytes — for `train`,
 //! the same weights bit for bit (a `.bpk` file also holds parameter ids, random in every
 //! process) and the same log up to its timings. A run killed before its first checkpoint
@@ -670,6 +672,198 @@ fn train_killed_at_random_moments_resumes_to_the_same_weights() {
     same_run(&dir, &reference_dir, "train, the run after the last kill");
     eprintln!(
         "train: {} kills ({} before any output) over {:?}, {} runs finished first, {resumed} resumed runs, {chain} chains ended",
+        killer.killed, killer.early, killer.spread, killer.finished
+    );
+}
+
+const REFINE_TINY_CONFIG: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../configs/refine/synth-tiny.toml"
+);
+
+/// `train --stage refine` of 4 steps (checkpoints every 2) on the main run in `run`.
+fn refine_args(data: &Path, run: &Path, resume: bool) -> Vec<String> {
+    let mut a: Vec<String> = [
+        "train",
+        "--stage",
+        "refine",
+        "--data",
+        s(data),
+        "--out",
+        s(run),
+        "--steps",
+        "4",
+        "--threads",
+        "1",
+    ]
+    .map(str::to_owned)
+    .to_vec();
+    if resume {
+        a.push("--resume".into());
+    } else {
+        a.extend(["--config".to_owned(), REFINE_TINY_CONFIG.to_owned()]);
+    }
+    a
+}
+
+/// The refinement net's weights in `dir` (see [`weights`]).
+fn refine_weights(dir: &Path, context: &str) -> Vec<Vec<f32>> {
+    use burn::prelude::*;
+    struct Collect<'a>(&'a mut Vec<Vec<f32>>);
+    impl burn::module::ModuleVisitor for Collect<'_> {
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+            self.0
+                .push(p.val().into_data().try_to_vec::<f32>().expect("f32"));
+        }
+    }
+    let (net, _) = model::refine::load(dir, &Device::flex())
+        .unwrap_or_else(|e| panic!("{context}: {} does not load: {e}", dir.display()));
+    let mut out = Vec::new();
+    burn::module::Module::visit(&net, &mut Collect(&mut out));
+    out
+}
+
+/// Writes the files of `files` under `dir`.
+fn write_tree(dir: &Path, files: &BTreeMap<PathBuf, Vec<u8>>) {
+    for (rel, bytes) in files {
+        let p = dir.join(rel);
+        std::fs::create_dir_all(p.parent().expect("a parent")).expect("mkdir");
+        std::fs::write(&p, bytes).expect("write");
+    }
+}
+
+/// The refine stage in `refine_dir` after a kill: its config is the uninterrupted stage's,
+/// its checkpoint (`last`, or `.last.old` during a swap) loads at step 2 or 4
+/// with its optimizer state, and its log's step lines are the uninterrupted stage's and
+/// cover the checkpoint.
+fn check_refine(refine_dir: &Path, reference: &BTreeMap<PathBuf, Vec<u8>>, context: &str) {
+    let files = split_temps(refine_dir, &|_| true, context);
+    let config = Path::new(train::run::CONFIG_FILE);
+    if let Some(bytes) = files.get(config) {
+        assert!(bytes == &reference[config], "{context}: train.json differs");
+    }
+    let steps = |bytes: &[u8]| -> Vec<serde_json::Value> {
+        let text = std::str::from_utf8(bytes).expect("a UTF-8 log");
+        text.lines()
+            .map(untimed)
+            .filter(|v| v["kind"] == "refine_step")
+            .collect()
+    };
+    let want = steps(&reference[Path::new(train::run::LOG_FILE)]);
+    let logged = files
+        .get(Path::new(train::run::LOG_FILE))
+        .map_or_else(Vec::new, |b| steps(b));
+    assert!(
+        want.starts_with(&logged),
+        "{context}: the log's steps differ from the uninterrupted stage's"
+    );
+    let (cur, old) = (
+        refine_dir.join(train::run::LAST),
+        refine_dir.join(format!(".{}.old", train::run::LAST)),
+    );
+    let found = if cur.is_dir() { cur } else { old };
+    if found.is_dir() {
+        refine_weights(&found, context);
+        let state = std::fs::read_to_string(found.join(train::run::STATE_FILE))
+            .unwrap_or_else(|e| panic!("{context}: {}: {e}", found.display()));
+        let state: train::run::TrainState = serde_json::from_str(&state).expect("state");
+        assert!(
+            state.step > 0 && state.step <= 4 && state.step.is_multiple_of(2),
+            "{context}: the refine checkpoint at step {}",
+            state.step
+        );
+        assert!(
+            found.join(train::run::OPTIMIZER_FILE).is_file(),
+            "{context}"
+        );
+        assert!(logged.len() as u64 >= state.step, "{context}: log behind");
+    }
+}
+
+#[test]
+fn refine_stage_killed_at_random_moments_resumes_to_the_same_weights() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let data = tmp.path().join("data");
+    tiny_dataset(&data);
+    // One main run (its RUN/last, which the tiny refine preset freezes) for every chain.
+    let main = tmp.path().join("main");
+    ok(command(&strs(&train_args(&data, &main, false)))
+        .output()
+        .expect("run bevgraph"));
+    let main_files = tree(&main);
+    let reference_dir = tmp.path().join("reference");
+    write_tree(&reference_dir, &main_files);
+    let spread = timed(&strs(&refine_args(&data, &reference_dir, false)));
+    let reference_refine = reference_dir.join(train::refine::REFINE_DIR);
+    let reference = tree(&reference_refine);
+    let want = refine_weights(&reference_refine.join(train::run::LAST), "reference");
+    let eval_line = |dir: &Path| {
+        let log = std::fs::read_to_string(dir.join(train::run::LOG_FILE)).expect("log");
+        log.lines()
+            .map(untimed)
+            .filter(|v| v["kind"] == "refine_eval")
+            .collect::<Vec<_>>()
+    };
+    let want_eval = eval_line(&reference_refine);
+    assert_eq!(want_eval.len(), 1, "the stage ends with its evaluation");
+
+    let mut killer = Killer::new(5, spread, tmp.path().join("stderr"));
+    let (mut chain, mut attempts, mut resumed) = (0, 0, 0);
+    let finish = |chain: usize, context: &str| {
+        let run = tmp.path().join(format!("chain{chain}"));
+        let refine = run.join(train::refine::REFINE_DIR);
+        assert!(
+            refine_weights(&refine.join(train::run::LAST), context) == want,
+            "{context}: the refinement net differs from the uninterrupted stage's"
+        );
+        assert!(
+            eval_line(&refine) == want_eval,
+            "{context}: the evaluation differs"
+        );
+        assert!(
+            main_files
+                == tree(&run)
+                    .into_iter()
+                    .filter(|(r, _)| !r.starts_with(train::refine::REFINE_DIR))
+                    .collect::<BTreeMap<_, _>>(),
+            "{context}: the main run changed"
+        );
+    };
+    while !killer.done() {
+        attempts += 1;
+        killer.check_progress(attempts);
+        let run = tmp.path().join(format!("chain{chain}"));
+        if !run.exists() {
+            write_tree(&run, &main_files);
+        }
+        let refine = run.join(train::refine::REFINE_DIR);
+        // `--resume` continues from RUN/refine/last, or starts afresh from
+        // RUN/refine/train.json when the kill fell before the first checkpoint.
+        let resume = refine.join(train::run::CONFIG_FILE).exists();
+        resumed += usize::from(resume);
+        let killed = killer.run(&strs(&refine_args(&data, &run, resume)), &refine);
+        let context = format!("refine, chain {chain}, run {attempts}");
+        check_refine(&refine, &reference, &context);
+        if !killed {
+            finish(chain, &context);
+            chain += 1;
+        }
+    }
+    let run = tmp.path().join(format!("chain{chain}"));
+    if !run.exists() {
+        write_tree(&run, &main_files);
+    }
+    let resume = run
+        .join(train::refine::REFINE_DIR)
+        .join(train::run::CONFIG_FILE)
+        .exists();
+    resumed += usize::from(resume);
+    ok(command(&strs(&refine_args(&data, &run, resume)))
+        .output()
+        .expect("run bevgraph"));
+    finish(chain, "refine, the run after the last kill");
+    eprintln!(
+        "refine: {} kills ({} before any output) over {:?}, {} runs finished first, {resumed} resumed runs, {chain} chains ended",
         killer.killed, killer.early, killer.spread, killer.finished
     );
 }

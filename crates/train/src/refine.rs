@@ -9,7 +9,9 @@
 //!                                    checks and the loader, the checkpoint `checkpoint`)
 //! RUN/refine/train.json              the resolved RefineTrainConfig
 //! RUN/refine/log.jsonl               one line per step: loss, gradient norm, timings
-//! RUN/refine/last/refine.{json,bpk}  the refinement net (model::refine::save)
+//! RUN/refine/last/refine.{json,bpk}  the refinement net (model::refine::save), with the
+//!                                    optimizer state and the step (swapped in whole,
+//!                                    as the main run's checkpoints: `--resume` goes on)
 //! ```
 //!
 //! # What is frozen, and how
@@ -53,7 +55,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use burn::optim::GradientsParams;
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 use data::dataset::Dataset;
@@ -65,7 +67,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{AugmentConfig, ConfigError, LoaderConfig, OptimizerConfig, TrainConfig};
 use crate::loader::{HostBatch, Loader};
-use crate::run::{LAST, RunDir, RunError};
+use crate::run::{LAST, RunDir, RunError, TrainState};
 use crate::trainer::{TrainError, clip_global_norm, optimizer, train_split};
 
 /// The sub-directory of a run that the refine stage writes.
@@ -101,7 +103,7 @@ pub enum RefineError {
     },
     /// The run already holds a refine stage.
     #[error(
-        "{}: already holds a refine stage (train.json exists); move it away to train another (--resume is not supported for the refine stage)",
+        "{}: already holds a refine stage (train.json exists): --resume continues it; move it away to train another",
         dir.display()
     )]
     Exists {
@@ -448,11 +450,13 @@ pub struct RefineStepRecord {
 /// What a finished refine stage reports.
 #[derive(Clone, Debug)]
 pub struct RefineSummary {
-    /// Steps done.
+    /// The step this call started at (0, or the resumed checkpoint's).
+    pub first_step: u64,
+    /// Steps done in all (the stage's step count).
     pub steps: u64,
-    /// The last step's loss.
+    /// The last step's loss (of this call's steps).
     pub last_loss: Option<f64>,
-    /// Mean samples per second.
+    /// Mean samples per second of this call's steps.
     pub samples_per_s: f64,
     /// The refinement net's checkpoint (`RUN/refine/last`).
     pub checkpoint: PathBuf,
@@ -467,14 +471,21 @@ pub struct RefineSummary {
 /// checkpoint. `config_path` names the refine config in errors. `on_step` sees every
 /// step's record.
 ///
+/// With `resume` the stage continues from `RUN/refine/last` (the net, the optimizer state,
+/// the step; the data order is a function of the seed and the step), exactly as if it had
+/// not stopped; `cfg` should then be the stage's own `RUN/refine/train.json` (the caller
+/// may change the number of steps). A stage resumed at or past its last step only
+/// evaluates.
+///
 /// # Errors
 /// [`RefineError`]: the configs, the dataset, the main checkpoint, the refine directory
-/// (which must not hold a refine run yet), the NaN guard.
+/// (which must not hold a refine run yet, or must hold one to resume), the NaN guard.
 pub fn train_refine(
     cfg: &RefineTrainConfig,
     config_path: &Path,
     data_dir: &Path,
     run_dir: &Path,
+    resume: bool,
     on_step: &mut dyn FnMut(&RefineStepRecord),
 ) -> Result<RefineSummary, RefineError> {
     let ds = Arc::new(Dataset::open(data_dir).map_err(TrainError::from)?);
@@ -504,23 +515,44 @@ pub fn train_refine(
     let roi = refine_cfg.roi();
 
     let refine_dir = run_dir.join(REFINE_DIR);
-    if refine_dir.join(crate::run::CONFIG_FILE).exists() {
+    if !resume && refine_dir.join(crate::run::CONFIG_FILE).exists() {
         return Err(RefineError::Exists { dir: refine_dir });
     }
-    let mut run = RunDir::open(&refine_dir, false)?;
-    run.save_config(&serde_json::to_string_pretty(cfg).unwrap_or_default())?;
-    ad.seed(cfg.seed);
-    let mut net = refine_cfg.init(&ad);
+    let mut run = RunDir::open(&refine_dir, resume)?;
     let mut optim = optimizer(&cfg.optimizer);
     let last = run.path(LAST);
-    let save = |net: &RefineNet| -> Result<(), RefineError> {
-        model::refine::save(&last, net, &refine_cfg).map_err(|e| RunError::from(e).into())
+    let (mut net, mut state) = if resume {
+        let state = run.load_state(LAST)?;
+        let (net, _) = model::refine::load(&last, &ad).map_err(RunError::from)?;
+        optim = run.load_optimizer(optim)?;
+        run.load_log(state.step)?;
+        (net, state)
+    } else {
+        ad.seed(cfg.seed);
+        let state = TrainState {
+            step: 0,
+            best: None,
+            samples_seen: 0,
+        };
+        (refine_cfg.init(&ad), state)
+    };
+    run.save_config(&serde_json::to_string_pretty(cfg).unwrap_or_default())?;
+    let save = |run: &RunDir,
+                net: &RefineNet,
+                optim: &ModuleOptimizer,
+                state: &TrainState|
+     -> Result<(), RefineError> {
+        let _ = net.valid(); // merges pending batch-norm statistics: see RunDir::save_checkpoint
+        let write = |dir: &Path| model::refine::save(dir, net, &refine_cfg).map_err(Into::into);
+        Ok(run.save_checkpoint_with(LAST, write, Some(optim), state)?)
     };
 
-    let mut loader = Loader::start(ds.clone(), Arc::new(train_idx), settings, 0, cfg.steps);
+    let first = state.step;
+    let mut loader = Loader::start(ds.clone(), Arc::new(train_idx), settings, first, cfg.steps);
     let (t_run, mut last_flush) = (Instant::now(), Instant::now());
-    let (mut steps, mut samples, mut last_loss) = (0u64, 0u64, None);
-    while steps < cfg.steps {
+    let (mut samples, mut last_loss) = (0u64, None);
+    while state.step < cfg.steps {
+        let steps = state.step;
         let t0 = Instant::now();
         let Some(batch) = loader.next_batch() else {
             break;
@@ -555,12 +587,13 @@ pub fn train_refine(
             return Err(non_finite("gradient norm", grad_norm));
         }
         net = optim.step(cfg.optimizer.lr, net, grads);
-        steps += 1;
+        state.step += 1;
+        state.samples_seen += batch.len() as u64;
         samples += batch.len() as u64;
         last_loss = Some(value);
         let record = RefineStepRecord {
             kind: "refine_step",
-            step: steps - 1,
+            step: steps,
             loss: value,
             grad_norm,
             lr: cfg.optimizer.lr,
@@ -569,10 +602,10 @@ pub fn train_refine(
         };
         run.log(serde_json::to_string(&record).unwrap_or_default());
         on_step(&record);
-        let done = steps == cfg.steps;
-        if done || (cfg.checkpoint_every > 0 && steps % cfg.checkpoint_every == 0) {
+        let done = state.step == cfg.steps;
+        if done || (cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0) {
             run.flush_log()?;
-            save(&net)?;
+            save(&run, &net, &optim, &state)?;
             last_flush = Instant::now();
         } else if last_flush.elapsed().as_secs_f64() > 5.0 {
             run.flush_log()?;
@@ -594,7 +627,8 @@ pub fn train_refine(
     };
     run.flush_log()?;
     Ok(RefineSummary {
-        steps,
+        first_step: first,
+        steps: state.step,
         last_loss,
         samples_per_s,
         checkpoint: last,

@@ -181,7 +181,10 @@ impl RunDir {
                 let Ok(v) = serde_json::from_str::<serde_json::Value>(l) else {
                     return false;
                 };
-                let is_step = v.get("kind").and_then(serde_json::Value::as_str) == Some("step");
+                let is_step = matches!(
+                    v.get("kind").and_then(serde_json::Value::as_str),
+                    Some("step" | "refine_step")
+                );
                 v.get("step")
                     .and_then(serde_json::Value::as_u64)
                     .is_some_and(|s| s < step || (s == step && !is_step))
@@ -222,16 +225,33 @@ impl RunDir {
         optimizer: Option<&ModuleOptimizer>,
         state: &TrainState,
     ) -> Result<(), RunError> {
-        let tmp = self.path(&format!(".{name}.tmp"));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
-        }
         // burn keeps a batch norm's latest running-statistics update pending per thread
         // until the next read, and a record reads the value without merging it: `valid()`
         // merges it, so the checkpoint holds the statistics of this step, not the one before
         // (without this a resumed run drifted from an uninterrupted one).
         let _ = model.valid();
-        model::checkpoint::save(&tmp, model, config)?;
+        let write = |dir: &Path| model::checkpoint::save(dir, model, config).map_err(Into::into);
+        self.save_checkpoint_with(name, write, optimizer, state)
+    }
+
+    /// [`RunDir::save_checkpoint`] of any network: `write` saves the network's files into
+    /// the directory it is given (the checkpoint being assembled), then the optimizer state
+    /// and `state` join them and the whole is swapped in.
+    ///
+    /// # Errors
+    /// [`RunError`] naming the file that failed; the previous checkpoint stays.
+    pub fn save_checkpoint_with(
+        &self,
+        name: &str,
+        write: impl FnOnce(&Path) -> Result<(), RunError>,
+        optimizer: Option<&ModuleOptimizer>,
+        state: &TrainState,
+    ) -> Result<(), RunError> {
+        let tmp = self.path(&format!(".{name}.tmp"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+        }
+        write(&tmp)?;
         if let Some(optim) = optimizer {
             let p = tmp.join(OPTIMIZER_FILE);
             let bytes = optim.into_bytes().map_err(|e| io(&p, e))?;

@@ -1,6 +1,7 @@
 //! The refine stage: its loss by hand, its labels against the evaluation's rasteriser, its
-//! config errors, that no gradient reaches the frozen main network, and a few steps end to
-//! end on a tiny synthetic dataset that leave the main checkpoint untouched.
+//! config errors, that no gradient reaches the frozen main network, a few steps end to end
+//! on a tiny synthetic dataset that leave the main checkpoint untouched, and a stopped
+//! stage that resumes to the uninterrupted stage's weights.
 
 mod common;
 
@@ -156,6 +157,16 @@ fn config_errors_name_the_key() {
 }
 
 /// Whether any float parameter of `module` has a gradient in `grads`.
+/// The device's random generator is global: the tests that seed it and build networks take
+/// turns, or one would reseed another's generator between its seed and its weights.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn any_grad<M: Module>(module: &M, grads: &burn::tensor::Gradients) -> (usize, usize) {
     struct Count<'a> {
         grads: &'a burn::tensor::Gradients,
@@ -206,6 +217,7 @@ fn host_batch(cfg: &StsuConfig) -> HostBatch {
 
 #[test]
 fn gradients_do_not_reach_the_main_network() {
+    let _serial = serial();
     let ad = Device::flex().autodiff();
     ad.seed(4);
     let model_cfg = StsuConfig::tiny();
@@ -235,36 +247,43 @@ fn gradients_do_not_reach_the_main_network() {
     assert_eq!(with, total, "every refine parameter has a gradient");
 }
 
-#[test]
-fn a_few_refine_steps_train_checkpoint_and_leave_the_main_run_alone() {
-    let tmp = tempfile::tempdir().expect("temp dir");
-    let (data, run) = (tmp.path().join("data"), tmp.path().join("run"));
-    synth(&data, 6, 3);
-    // A main run: the synth-tiny config and an untrained tiny checkpoint in RUN/last.
+/// A main run in `run`: the synth-tiny config and an untrained tiny checkpoint (seed 2) in
+/// RUN/last.
+fn main_run(run: &Path) {
     let main_preset = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../configs/train/synth-tiny.toml"
     );
     let main_cfg = TrainConfig::load(Path::new(main_preset)).expect("synth-tiny");
-    std::fs::create_dir_all(&run).expect("run dir");
+    std::fs::create_dir_all(run).expect("run dir");
     std::fs::write(run.join(train::run::CONFIG_FILE), main_cfg.to_json()).expect("train.json");
     let dev = Device::flex();
     dev.seed(2);
     let main = main_cfg.model.init(&dev);
     model::checkpoint::save(&run.join("last"), &main, &main_cfg.model).expect("save main");
+}
+
+const REFINE_PRESET: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../configs/refine/synth-tiny.toml"
+);
+
+#[test]
+fn a_few_refine_steps_train_checkpoint_and_leave_the_main_run_alone() {
+    let _serial = serial();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let (data, run) = (tmp.path().join("data"), tmp.path().join("run"));
+    synth(&data, 6, 3);
+    main_run(&run);
     let weights_file = run.join("last").join(model::checkpoint::WEIGHTS_FILE);
     let before = std::fs::read(&weights_file).expect("main weights");
+    let dev = Device::flex();
 
-    let preset = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/refine/synth-tiny.toml"
-    );
-    let cfg = RefineTrainConfig::load(Path::new(preset)).expect("refine preset");
+    let preset = Path::new(REFINE_PRESET);
+    let cfg = RefineTrainConfig::load(preset).expect("refine preset");
     let mut seen = Vec::new();
-    let summary = train_refine(&cfg, Path::new(preset), &data, &run, &mut |r| {
-        seen.push(r.loss)
-    })
-    .expect("refine stage");
+    let summary = train_refine(&cfg, preset, &data, &run, false, &mut |r| seen.push(r.loss))
+        .expect("refine stage");
     assert_eq!(summary.steps, cfg.steps);
     assert_eq!(seen.len() as u64, cfg.steps);
     assert!(seen.iter().all(|l| l.is_finite() && *l > 0.0), "{seen:?}");
@@ -291,8 +310,86 @@ fn a_few_refine_steps_train_checkpoint_and_leave_the_main_run_alone() {
     assert!(refine_dir.join("train.json").is_file());
 
     // A second stage into the same run is refused, naming the directory.
-    let err = train_refine(&cfg, Path::new(preset), &data, &run, &mut |_| {})
-        .expect_err("refine run exists");
+    let err =
+        train_refine(&cfg, preset, &data, &run, false, &mut |_| {}).expect_err("refine run exists");
     assert!(matches!(err, RefineError::Exists { .. }), "{err}");
     assert!(err.to_string().contains(REFINE_DIR), "{err}");
+    assert!(err.to_string().contains("--resume"), "{err}");
+}
+
+#[test]
+fn a_resumed_refine_stage_ends_with_the_uninterrupted_weights() {
+    let _serial = serial();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let data = tmp.path().join("data");
+    synth(&data, 6, 3);
+    let preset = Path::new(REFINE_PRESET);
+    let cfg = RefineTrainConfig::load(preset).expect("refine preset");
+    assert_eq!(cfg.steps, 4);
+    let refine_weights = |run: &Path| {
+        let last = run.join(REFINE_DIR).join("last");
+        let (net, _) = model::refine::load(&last, &Device::flex()).expect("refine loads");
+        let mut all = Vec::new();
+        struct Collect<'a>(&'a mut Vec<f32>);
+        impl ModuleVisitor for Collect<'_> {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                let values = p.val().into_data().try_to_vec::<f32>().expect("f32");
+                self.0.extend(values);
+            }
+        }
+        net.visit(&mut Collect(&mut all));
+        all
+    };
+
+    let full = tmp.path().join("full");
+    main_run(&full);
+    train_refine(&cfg, preset, &data, &full, false, &mut |_| {}).expect("4 steps");
+
+    // Stopped after 2 steps (its checkpoint), then resumed with its own train.json to 4.
+    let part = tmp.path().join("part");
+    main_run(&part);
+    let first = RefineTrainConfig {
+        steps: 2,
+        ..cfg.clone()
+    };
+    train_refine(&first, preset, &data, &part, false, &mut |_| {}).expect("2 steps");
+    let own = part.join(REFINE_DIR).join(train::run::CONFIG_FILE);
+    let mut again = RefineTrainConfig::load(&own).expect("the stage's train.json reads back");
+    assert_eq!(again.steps, 2);
+    again.steps = 4;
+    let mut steps = Vec::new();
+    let s = train_refine(&again, &own, &data, &part, true, &mut |r| {
+        steps.push(r.step)
+    })
+    .expect("resumes");
+    assert_eq!((s.first_step, s.steps), (2, 4));
+    assert_eq!(steps, [2, 3]);
+    let log = std::fs::read_to_string(part.join(REFINE_DIR).join("log.jsonl")).expect("log");
+    let logged: Vec<u64> = log
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["kind"] == "refine_step")
+        .map(|v| v["step"].as_u64().expect("step"))
+        .collect();
+    assert_eq!(
+        logged,
+        [0, 1, 2, 3],
+        "the first part's steps are kept, once"
+    );
+    assert_eq!(
+        log.matches("refine_eval").count(),
+        1,
+        "one final evaluation"
+    );
+    assert_eq!(
+        refine_weights(&full),
+        refine_weights(&part),
+        "the resumed stage differs from the uninterrupted one"
+    );
+
+    // Resuming a stage that has none is refused, naming what is missing.
+    let none = tmp.path().join("none");
+    main_run(&none);
+    let err = train_refine(&cfg, preset, &data, &none, true, &mut |_| {}).expect_err("nothing");
+    assert!(err.to_string().contains("nothing to resume"), "{err}");
 }
