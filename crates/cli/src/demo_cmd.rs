@@ -165,34 +165,29 @@ fn training_argv(
     ]
     .map(str::to_owned)
     .to_vec();
-    let mut train_argv = vec![
-        "--data".to_owned(),
-        path_arg(&data),
-        "--out".to_owned(),
-        path_arg(&run),
-    ];
-    if resume {
-        train_argv.push("--resume".into());
-    } else {
-        train_argv.extend(["--config".to_owned(), path_arg(config)]);
-    }
-    if threads > 0 {
-        train_argv.extend(["--threads".to_owned(), threads.to_string()]);
-    }
-    (synth_argv, train_argv)
+    (
+        synth_argv,
+        stage_argv(&[], &data, &run, config, threads, resume),
+    )
 }
 
-/// The `train --stage refine` arguments of `--train` (resuming the stage when `resume`).
-fn refine_argv(out: &Path, config: &Path, threads: usize, resume: bool) -> Vec<String> {
-    let (data, run) = training_dirs(out);
-    let mut argv = vec![
-        "--stage".to_owned(),
-        "refine".to_owned(),
+/// `bevgraph train` arguments: `first` (the stage), the data and the run, then `--resume`
+/// or `--config config`, and the threads.
+fn stage_argv(
+    first: &[&str],
+    data: &Path,
+    run: &Path,
+    config: &Path,
+    threads: usize,
+    resume: bool,
+) -> Vec<String> {
+    let mut argv: Vec<String> = first.iter().map(|a| (*a).to_owned()).collect();
+    argv.extend([
         "--data".to_owned(),
-        path_arg(&data),
+        path_arg(data),
         "--out".to_owned(),
-        path_arg(&run),
-    ];
+        path_arg(run),
+    ]);
     if resume {
         argv.push("--resume".into());
     } else {
@@ -202,6 +197,12 @@ fn refine_argv(out: &Path, config: &Path, threads: usize, resume: bool) -> Vec<S
         argv.extend(["--threads".to_owned(), threads.to_string()]);
     }
     argv
+}
+
+/// The `train --stage refine` arguments of `--train` (resuming the stage when `resume`).
+fn refine_argv(out: &Path, config: &Path, threads: usize, resume: bool) -> Vec<String> {
+    let (data, run) = training_dirs(out);
+    stage_argv(&["--stage", "refine"], &data, &run, config, threads, resume)
 }
 
 /// Whether the refine stage in `refine_dir` has finished (its final evaluation is logged).

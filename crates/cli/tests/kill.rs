@@ -518,6 +518,13 @@ fn log_lines(bytes: &[u8], context: &str) -> Vec<((String, u64), serde_json::Val
 /// Every float tensor of the checkpoint in `dir` (parameters and batch-norm statistics):
 /// the weights, without the parameter ids a `.bpk` file holds (random in every process).
 fn weights(dir: &Path, context: &str) -> Vec<Vec<f32>> {
+    let (net, _) = model::checkpoint::load(dir, &burn::prelude::Device::flex())
+        .unwrap_or_else(|e| panic!("{context}: {} does not load: {e}", dir.display()));
+    float_tensors(&net)
+}
+
+/// Every float tensor of `net`, in visiting order.
+fn float_tensors<M: burn::module::Module>(net: &M) -> Vec<Vec<f32>> {
     use burn::prelude::*;
     struct Collect<'a>(&'a mut Vec<Vec<f32>>);
     impl burn::module::ModuleVisitor for Collect<'_> {
@@ -526,10 +533,8 @@ fn weights(dir: &Path, context: &str) -> Vec<Vec<f32>> {
                 .push(p.val().into_data().try_to_vec::<f32>().expect("f32"));
         }
     }
-    let (net, _) = model::checkpoint::load(dir, &Device::flex())
-        .unwrap_or_else(|e| panic!("{context}: {} does not load: {e}", dir.display()));
     let mut out = Vec::new();
-    burn::module::Module::visit(&net, &mut Collect(&mut out));
+    net.visit(&mut Collect(&mut out));
     out
 }
 
@@ -708,19 +713,9 @@ fn refine_args(data: &Path, run: &Path, resume: bool) -> Vec<String> {
 
 /// The refinement net's weights in `dir` (see [`weights`]).
 fn refine_weights(dir: &Path, context: &str) -> Vec<Vec<f32>> {
-    use burn::prelude::*;
-    struct Collect<'a>(&'a mut Vec<Vec<f32>>);
-    impl burn::module::ModuleVisitor for Collect<'_> {
-        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
-            self.0
-                .push(p.val().into_data().try_to_vec::<f32>().expect("f32"));
-        }
-    }
-    let (net, _) = model::refine::load(dir, &Device::flex())
+    let (net, _) = model::refine::load(dir, &burn::prelude::Device::flex())
         .unwrap_or_else(|e| panic!("{context}: {} does not load: {e}", dir.display()));
-    let mut out = Vec::new();
-    burn::module::Module::visit(&net, &mut Collect(&mut out));
-    out
+    float_tensors(&net)
 }
 
 /// Writes the files of `files` under `dir`.

@@ -552,7 +552,7 @@ pub fn train_refine(
     let (t_run, mut last_flush) = (Instant::now(), Instant::now());
     let (mut samples, mut last_loss) = (0u64, None);
     while state.step < cfg.steps {
-        let steps = state.step;
+        let step = state.step;
         let t0 = Instant::now();
         let Some(batch) = loader.next_batch() else {
             break;
@@ -573,11 +573,7 @@ pub fn train_refine(
         let targets = RefineTargets::new(&scenes, &classes, &roi, &class_weights);
         let loss = refine_loss(&main, &net, &refine_cfg, &batch, &targets);
         let value = f64::from(loss.clone().into_scalar::<f32>());
-        let non_finite = |term, value| RefineError::NonFinite {
-            step: steps,
-            term,
-            value,
-        };
+        let non_finite = |term, value| RefineError::NonFinite { step, term, value };
         if !value.is_finite() {
             return Err(non_finite("loss", value));
         }
@@ -593,7 +589,7 @@ pub fn train_refine(
         last_loss = Some(value);
         let record = RefineStepRecord {
             kind: "refine_step",
-            step: steps,
+            step,
             loss: value,
             grad_norm,
             lr: cfg.optimizer.lr,
