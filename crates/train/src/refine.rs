@@ -522,19 +522,13 @@ pub fn train_refine(
     let mut optim = optimizer(&cfg.optimizer);
     let last = run.path(LAST);
     let (mut net, mut state) = if resume {
-        let state = run.load_state(LAST)?;
+        let (state, resumed) = run.resume_last(optim)?;
+        optim = resumed;
         let (net, _) = model::refine::load(&last, &ad).map_err(RunError::from)?;
-        optim = run.load_optimizer(optim)?;
-        run.load_log(state.step)?;
         (net, state)
     } else {
         ad.seed(cfg.seed);
-        let state = TrainState {
-            step: 0,
-            best: None,
-            samples_seen: 0,
-        };
-        (refine_cfg.init(&ad), state)
+        (refine_cfg.init(&ad), TrainState::default())
     };
     run.save_config(&serde_json::to_string_pretty(cfg).unwrap_or_default())?;
     let save = |run: &RunDir,

@@ -78,8 +78,8 @@ pub enum RunError {
     Checkpoint(#[from] model::checkpoint::CheckpointError),
 }
 
-/// What a checkpoint remembers besides the weights.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// What a checkpoint remembers besides the weights (`Default`: a fresh run's, at step 0).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainState {
     /// Steps done (the next step to run).
@@ -288,6 +288,21 @@ impl RunDir {
         })
     }
 
+    /// What resuming from `last` takes besides the network: its state, its optimizer state
+    /// loaded into `optimizer`, and the log up to its step ([`RunDir::load_log`]).
+    ///
+    /// # Errors
+    /// [`RunError::Io`] / [`RunError::Invalid`] naming the file.
+    pub fn resume_last(
+        &mut self,
+        optimizer: ModuleOptimizer,
+    ) -> Result<(TrainState, ModuleOptimizer), RunError> {
+        let state = self.load_state(LAST)?;
+        let optimizer = self.load_optimizer(optimizer)?;
+        self.load_log(state.step)?;
+        Ok((state, optimizer))
+    }
+
     /// Loads the optimizer state of `last` into `optimizer`.
     ///
     /// # Errors
@@ -319,6 +334,7 @@ fn sync_dir(dir: &Path) {
 
 #[cfg(test)]
 mod tests {
+
     use super::*;
 
     #[test]

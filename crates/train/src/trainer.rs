@@ -363,10 +363,9 @@ pub fn train(
     let ad = device.clone().autodiff();
     let mut optim = optimizer(&cfg.optimizer);
     let (mut model, mut state) = if opts.resume {
-        let state = run.load_state(LAST)?;
+        let (state, resumed) = run.resume_last(optim)?;
+        optim = resumed;
         let (model, _) = model::checkpoint::load(&run.path(LAST), &ad).map_err(RunError::from)?;
-        optim = run.load_optimizer(optim)?;
-        run.load_log(state.step)?;
         (model, state)
     } else {
         ad.seed(cfg.seed);
@@ -377,12 +376,7 @@ pub fn train(
             }
             model::pretrained::load_backbone(&mut model, p)?;
         }
-        let state = TrainState {
-            step: 0,
-            best: None,
-            samples_seen: 0,
-        };
-        (model, state)
+        (model, TrainState::default())
     };
     // Not part of the checkpoint: a resumed run freezes the same layers again.
     model.backbone = model

@@ -329,16 +329,7 @@ fn a_resumed_refine_stage_ends_with_the_uninterrupted_weights() {
     let refine_weights = |run: &Path| {
         let last = run.join(REFINE_DIR).join("last");
         let (net, _) = model::refine::load(&last, &Device::flex()).expect("refine loads");
-        let mut all = Vec::new();
-        struct Collect<'a>(&'a mut Vec<f32>);
-        impl ModuleVisitor for Collect<'_> {
-            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-                let values = p.val().into_data().try_to_vec::<f32>().expect("f32");
-                self.0.extend(values);
-            }
-        }
-        net.visit(&mut Collect(&mut all));
-        all
+        common::named_float_tensors(&net)
     };
 
     let full = tmp.path().join("full");

@@ -8,7 +8,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
-use common::synth;
+use common::{named_float_tensors, synth};
 use train::config::{Duration, TrainConfig};
 use train::trainer::{Silent, TrainError, TrainOptions, train};
 
@@ -30,44 +30,13 @@ fn opts(run: &Path, resume: bool) -> TrainOptions {
 
 /// Every float tensor of a checkpoint (parameters and batch-norm running statistics).
 fn weights(dir: &Path) -> Vec<Vec<f32>> {
-    let (net, _) = model::checkpoint::load(dir, &Device::flex()).expect("checkpoint loads");
-    let mut out = Vec::new();
-    struct Collect<'a>(&'a mut Vec<Vec<f32>>);
-    impl burn::module::ModuleVisitor for Collect<'_> {
-        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
-            self.0
-                .push(p.val().into_data().try_to_vec::<f32>().expect("f32"));
-        }
-    }
-    burn::module::Module::visit(&net, &mut Collect(&mut out));
-    out
+    named_weights(dir).into_iter().map(|(_, v)| v).collect()
 }
 
 /// Every float tensor of a checkpoint with its parameter path (`backbone.ResNet.conv1.weight`).
 fn named_weights(dir: &Path) -> Vec<(String, Vec<f32>)> {
     let (net, _) = model::checkpoint::load(dir, &Device::flex()).expect("checkpoint loads");
-    struct Collect {
-        path: Vec<String>,
-        out: Vec<(String, Vec<f32>)>,
-    }
-    impl burn::module::ModuleVisitor for Collect {
-        fn enter_module(&mut self, name: &str, _container: &str) {
-            self.path.push(name.to_owned());
-        }
-        fn exit_module(&mut self, _name: &str, _container: &str) {
-            self.path.pop();
-        }
-        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
-            let values = p.val().into_data().try_to_vec::<f32>().expect("f32");
-            self.out.push((self.path.join("."), values));
-        }
-    }
-    let mut c = Collect {
-        path: Vec::new(),
-        out: Vec::new(),
-    };
-    burn::module::Module::visit(&net, &mut c);
-    c.out
+    named_float_tensors(&net)
 }
 
 fn log_lines(run: &Path) -> Vec<serde_json::Value> {

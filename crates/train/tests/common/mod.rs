@@ -42,3 +42,31 @@ pub fn synth(dir: &Path, n: usize, seed: u64) {
     }
     w.finish().expect("finish");
 }
+
+/// Every float tensor of `net` (parameters and batch-norm running statistics) with its
+/// parameter path (`backbone.ResNet.conv1.weight`), in visiting order.
+pub fn named_float_tensors<M: burn::module::Module>(net: &M) -> Vec<(String, Vec<f32>)> {
+    use burn::prelude::*;
+    struct Collect {
+        path: Vec<String>,
+        out: Vec<(String, Vec<f32>)>,
+    }
+    impl burn::module::ModuleVisitor for Collect {
+        fn enter_module(&mut self, name: &str, _container: &str) {
+            self.path.push(name.to_owned());
+        }
+        fn exit_module(&mut self, _name: &str, _container: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+            let values = p.val().into_data().try_to_vec::<f32>().expect("f32");
+            self.out.push((self.path.join("."), values));
+        }
+    }
+    let mut c = Collect {
+        path: Vec::new(),
+        out: Vec::new(),
+    };
+    net.visit(&mut c);
+    c.out
+}
