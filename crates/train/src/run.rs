@@ -108,7 +108,7 @@ fn io(path: &Path, e: impl std::fmt::Display) -> RunError {
 impl RunDir {
     /// Opens `dir` for a fresh run (`resume` false: `dir` must not hold a run; it is created
     /// if needed) or to resume one (`resume` true: `dir/last` must exist). Recovers a
-    /// checkpoint left half-swapped by a kill.
+    /// checkpoint left half-swapped by a kill, and removes what a kill left of a replaced one.
     ///
     /// # Errors
     /// [`RunError::Exists`], [`RunError::NothingToResume`], [`RunError::Io`].
@@ -117,6 +117,11 @@ impl RunDir {
             let (cur, old) = (dir.join(name), dir.join(format!(".{name}.old")));
             if !cur.exists() && old.is_dir() {
                 std::fs::rename(&old, &cur).map_err(|e| io(&old, e))?;
+            } else if old.is_dir() {
+                // Killed while removing the previous checkpoint after a finished swap: the
+                // current one is complete, the rest of the old one is garbage (a resumed run
+                // with no step left would otherwise keep it).
+                std::fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
             }
         }
         if resume {
@@ -334,6 +339,26 @@ fn sync_dir(dir: &Path) {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn open_removes_the_remains_of_a_replaced_checkpoint() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        let (last, old) = (
+            tmp.path().join(LAST),
+            tmp.path().join(format!(".{LAST}.old")),
+        );
+        std::fs::create_dir_all(&last).expect("last");
+        std::fs::write(last.join(STATE_FILE), "{}").expect("state");
+        // A kill fell while the swap removed the previous checkpoint: part of it is left.
+        std::fs::create_dir_all(&old).expect("old");
+        std::fs::write(old.join(STATE_FILE), "{}").expect("old state");
+        RunDir::open(tmp.path(), true).expect("opens");
+        assert!(!old.exists(), "the remains are removed");
+        assert!(
+            last.join(STATE_FILE).is_file(),
+            "the current checkpoint stays"
+        );
+    }
 
     use super::*;
 
