@@ -54,6 +54,10 @@ pub struct BenchTrainArgs {
     /// Threads for burn's pool and for PyTorch (0: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Data-parallel workers (overrides the config's workers; the PyTorch reference runs its
+    /// step in one pass on the same threads).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub workers: Option<u64>,
     /// Write the reference's files here (default bench-out/train/<config> with
     /// --torch-python).
     #[arg(long, value_name = "DIR")]
@@ -75,7 +79,16 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
         return rerun_with_threads(a.threads);
     }
     let threads = rayon_threads().unwrap_or_else(|| crate::resolve_threads(0));
-    let cfg = TrainConfig::load(&a.config)?;
+    let mut cfg = TrainConfig::load(&a.config)?;
+    if let Some(n) = a.workers {
+        anyhow::ensure!(
+            n as usize <= cfg.batch_size,
+            "--workers {n}: at most the batch size of {} ({})",
+            a.config.display(),
+            cfg.batch_size
+        );
+        cfg.workers = n as usize;
+    }
     let ds =
         Arc::new(Dataset::open(&a.data).with_context(|| format!("opening {}", a.data.display()))?);
     let (train_idx, settings) = train_split(&cfg, &ds, &a.data)?;
@@ -105,7 +118,7 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
             .as_ref()
             .map(|_| PathBuf::from(format!("bench-out/train/{name}")))
     });
-    let stepper = Stepper::new(&cfg, ad.clone(), total);
+    let stepper = Stepper::new(&cfg, ad.clone(), total)?;
     if let Some(dir) = &export_dir {
         export(dir, &model, &cfg, &batches, &stepper)?;
         crate::outln!(
@@ -115,7 +128,7 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
         );
     }
     crate::outln!(
-        "train {name}: {} parameters{}, batch {} x 3 x {h} x {w}, burn flex, {threads} thread{} ({} batches loaded in {load_s:.1} s, not timed)",
+        "train {name}: {} parameters{}, batch {} x 3 x {h} x {w}, burn flex, {threads} thread{}{} ({} batches loaded in {load_s:.1} s, not timed)",
         model::num_trainable_params(&model),
         match cfg.optimizer.frozen_backbone_layers {
             0 => String::new(),
@@ -123,6 +136,10 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
         },
         cfg.batch_size,
         if threads == 1 { "" } else { "s" },
+        match cfg.workers {
+            1 => String::new(),
+            n => format!(", {n} data-parallel workers"),
+        },
         batches.len()
     );
     let mut optim = optimizer(&cfg.optimizer);
@@ -151,6 +168,7 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
         "batch": cfg.batch_size,
         "input": [cfg.batch_size, 3, h, w],
         "threads": threads,
+        "workers": cfg.workers,
         "ours": {"engine": "burn-flex", "median_ms": median, "min_ms": fastest,
                  "samples_per_s": ours_sps, "times_ms": times, "losses": losses},
     });

@@ -50,6 +50,10 @@ pub struct TrainArgs {
     /// Data loader threads (overrides the config's loader.threads; 0: all cores).
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
+    /// Data-parallel workers (overrides the config's workers: each step's batch is cut into
+    /// N shards trained at the same time, one per share of the cores; 1 on a GPU).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub workers: Option<u64>,
     /// Train for this many steps in total (overrides the config's steps / epochs).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: Option<u64>,
@@ -181,6 +185,15 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     }
     if let Some(t) = a.threads {
         cfg.loader.threads = crate::resolve_threads(t);
+    }
+    if let Some(n) = a.workers {
+        anyhow::ensure!(
+            n as usize <= cfg.batch_size,
+            "--workers {n}: at most the batch size of {} ({})",
+            config_path.display(),
+            cfg.batch_size
+        );
+        cfg.workers = n as usize;
     }
     let default_weights = cfg.pretrained.as_deref() == Some(Path::new(DEFAULT_PRETRAINED));
     if let (false, true, Some(dir)) = (

@@ -5,6 +5,7 @@
 //! ```toml
 //! seed = 7
 //! batch_size = 8
+//! workers = 2                 # data-parallel shards of each batch (CPU cores; default 1)
 //! steps = 1200                # or: epochs = 3.0 (of the train split)
 //! eval_every = 200            # validation on the val split (0: only at the end)
 //! checkpoint_every = 100      # RUN/last (0: only at the end)
@@ -216,6 +217,7 @@ struct ModelSection {
 struct RawConfig {
     seed: Option<u64>,
     batch_size: Option<usize>,
+    workers: Option<usize>,
     steps: Option<u64>,
     epochs: Option<f64>,
     eval_every: Option<u64>,
@@ -281,6 +283,13 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Samples per step.
     pub batch_size: usize,
+    /// Data-parallel workers: each step's batch is cut into this many shards that replicas
+    /// of the model forward and backward at the same time, each on its own
+    /// `threads / workers` of the CPU, and their gradients are summed (1: one pass). Batch
+    /// norms see their shard's statistics, as PyTorch's DistributedDataParallel without
+    /// SyncBatchNorm; the dropout masks are drawn in thread order, so runs with more than one
+    /// worker are not bit-reproducible.
+    pub workers: usize,
     /// How long to train.
     pub duration: Duration,
     /// Validate every this many steps (0: only at the end).
@@ -419,6 +428,7 @@ impl TrainConfig {
             loader: raw.loader,
             seed: raw.seed.unwrap_or(0),
             batch_size: raw.batch_size.unwrap_or(8),
+            workers: raw.workers.unwrap_or(1),
             duration,
             eval_every: raw.eval_every.unwrap_or(0),
             checkpoint_every: raw.checkpoint_every.unwrap_or(0),
@@ -437,6 +447,15 @@ impl TrainConfig {
             .or_else(|e| err("model", e.to_string()))?;
         if self.batch_size == 0 {
             return err("batch_size", "must be at least 1".into());
+        }
+        if !(1..=self.batch_size).contains(&self.workers) {
+            return err(
+                "workers",
+                format!(
+                    "must be from 1 to batch_size ({}), got {}",
+                    self.batch_size, self.workers
+                ),
+            );
         }
         let backbone_lr = self.optimizer.backbone_lr;
         if !(backbone_lr.is_finite() && backbone_lr >= 0.0) {
@@ -486,6 +505,7 @@ impl TrainConfig {
         let mut v = serde_json::json!({
             "seed": self.seed,
             "batch_size": self.batch_size,
+            "workers": self.workers,
             "eval_every": self.eval_every,
             "checkpoint_every": self.checkpoint_every,
             "eval_limit": self.eval_limit,
@@ -692,6 +712,14 @@ mod tests {
             (
                 "steps = 1\nbatch_size = 0\n[model]\npreset = \"tiny\"\n",
                 "batch_size",
+            ),
+            (
+                "steps = 1\nworkers = 0\n[model]\npreset = \"tiny\"\n",
+                "workers",
+            ),
+            (
+                "steps = 1\nbatch_size = 2\nworkers = 3\n[model]\npreset = \"tiny\"\n",
+                "workers",
             ),
             ("steps = 1\n[model]\npreset = \"huge\"\n", "model.preset"),
             (

@@ -136,6 +136,25 @@ impl LossValues {
     }
 }
 
+impl std::ops::Add for LossValues {
+    type Output = LossValues;
+
+    /// Term by term: the loss of a batch from its shards' (see [`Normalizers`]).
+    fn add(self, o: LossValues) -> LossValues {
+        LossValues {
+            lane_class: self.lane_class + o.lane_class,
+            lane_control: self.lane_control + o.lane_control,
+            association: self.association + o.association,
+            object_class: self.object_class + o.object_class,
+            object_center: self.object_center + o.object_center,
+            object_size: self.object_size + o.object_size,
+            object_angle: self.object_angle + o.object_angle,
+            aux_total: self.aux_total + o.aux_total,
+            total: self.total + o.total,
+        }
+    }
+}
+
 impl LossTerms {
     /// The values on the host (one device read).
     pub fn values(&self) -> LossValues {
@@ -185,6 +204,25 @@ struct LayerTerms {
     object_center: Tensor<1>,
     object_size: Tensor<1>,
     object_angle: Tensor<1>,
+}
+
+/// The denominators of the loss terms, from a batch's targets: every term is a sum over
+/// the batch divided by one of these, so a batch split into shards (the trainer's
+/// data-parallel workers) gives each shard the whole batch's and the shards' losses, and
+/// their gradients, add up to the batch's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Normalizers {
+    /// `sum w[y]` of the lane cross-entropy over all `B x N` queries: 1 per matched query,
+    /// `lane_no_object` per other.
+    pub lane_class: f64,
+    /// GT lanes (at least 1): the control-point L1's.
+    pub lanes: f64,
+    /// Ordered pairs of matched lanes, `sum_b min(G_b, N)^2`: the association BCE's.
+    pub pairs: f64,
+    /// `sum w[y]` of the object cross-entropy over all `B x M` queries.
+    pub object_class: f64,
+    /// GT objects (at least 1): the box terms'.
+    pub objects: f64,
 }
 
 /// The matched `(query, target)` pairs of a batch, flattened: `rows[k] = b * Q + query`
@@ -247,18 +285,22 @@ fn matrix(values: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor
 }
 
 /// Weighted cross-entropy as PyTorch's `F.cross_entropy(weight=w)`:
-/// `sum_p w[y_p] * -log softmax(x_p)[y_p] / sum_p w[y_p]`.
+/// `sum_p w[y_p] * -log softmax(x_p)[y_p] / norm`, where `norm` is `sum_p w[y_p]` over the
+/// whole batch ([`Normalizers`]: a shard of it divides by the batch's sum).
 ///
 /// # Shapes
 /// - `logits [P, K]`, `y`: `P` class indices, `class_weights`: `K`; returns `[1]`
-fn weighted_cross_entropy(logits: Tensor<2>, y: &[usize], class_weights: &[f64]) -> Tensor<1> {
+fn weighted_cross_entropy(
+    logits: Tensor<2>,
+    y: &[usize],
+    class_weights: &[f64],
+    norm: f64,
+) -> Tensor<1> {
     let [p, k] = logits.dims();
     let device = logits.device();
     let mut w = vec![0f32; p * k];
-    let mut norm = 0.0;
     for (i, &c) in y.iter().enumerate() {
         w[i * k + c] = class_weights[c] as f32;
-        norm += class_weights[c];
     }
     let w = matrix(w, p, k, &device);
     let nll = (log_softmax(logits, 1) * w).sum().neg();
@@ -310,12 +352,57 @@ impl SetCriterion {
         output: &model::StsuOutput,
         targets: &[SampleTargets],
     ) -> (LossTerms, Vec<SampleMatch>) {
-        let (last, matches) = self.layer(&output.lanes, &output.objects, targets);
+        let norms = self.normalizers(output, targets);
+        self.forward_normalized(output, targets, &norms)
+    }
+
+    /// The denominators of [`Self::forward`]'s terms for the batch `targets` and the
+    /// query counts of `output` (of the batch or of a shard of it; a sample's GT beyond
+    /// its queries is not matched).
+    pub fn normalizers(
+        &self,
+        output: &model::StsuOutput,
+        targets: &[SampleTargets],
+    ) -> Normalizers {
+        let [_, lane_queries, _] = output.lanes.logits.dims();
+        let [_, object_queries, _] = output.objects.logits.dims();
+        let w = &self.weights;
+        let mut n = Normalizers {
+            lane_class: 0.0,
+            lanes: 0.0,
+            pairs: 0.0,
+            object_class: 0.0,
+            objects: 0.0,
+        };
+        for t in targets {
+            let lanes = t.num_lanes().min(lane_queries);
+            let objects = t.num_objects().min(object_queries);
+            n.lane_class += lanes as f64 + (lane_queries - lanes) as f64 * w.lane_no_object;
+            n.pairs += (lanes * lanes) as f64;
+            n.object_class +=
+                objects as f64 + (object_queries - objects) as f64 * w.object_no_object;
+            n.lanes += t.num_lanes() as f64;
+            n.objects += t.num_objects() as f64;
+        }
+        n.lanes = n.lanes.max(1.0);
+        n.objects = n.objects.max(1.0);
+        n
+    }
+
+    /// [`Self::forward`] with the denominators given: those of a whole batch when `output`
+    /// and `targets` are one shard of it.
+    pub fn forward_normalized(
+        &self,
+        output: &model::StsuOutput,
+        targets: &[SampleTargets],
+        norms: &Normalizers,
+    ) -> (LossTerms, Vec<SampleMatch>) {
+        let (last, matches) = self.layer(&output.lanes, &output.objects, targets, norms);
         let device = output.lanes.logits.device();
         let mut aux_total = zero(&device);
         if self.aux {
             for (lanes, objects) in &output.aux {
-                let (terms, _) = self.layer(lanes, objects, targets);
+                let (terms, _) = self.layer(lanes, objects, targets, norms);
                 aux_total = aux_total + self.weighted(&terms);
             }
         }
@@ -350,11 +437,13 @@ impl SetCriterion {
         lanes: &model::LaneOutput,
         objects: &model::ObjectOutput,
         targets: &[SampleTargets],
+        norms: &Normalizers,
     ) -> (LayerTerms, Vec<SampleMatch>) {
         let matches = self.matcher.forward(lanes, objects, targets);
-        let (lane_class, lane_control, association) = self.lane_terms(lanes, targets, &matches);
+        let (lane_class, lane_control, association) =
+            self.lane_terms(lanes, targets, &matches, norms);
         let (object_class, object_center, object_size, object_angle) =
-            self.object_terms(objects, targets, &matches);
+            self.object_terms(objects, targets, &matches, norms);
         let terms = LayerTerms {
             lane_class,
             lane_control,
@@ -372,6 +461,7 @@ impl SetCriterion {
         lanes: &model::LaneOutput,
         targets: &[SampleTargets],
         matches: &[SampleMatch],
+        norms: &Normalizers,
     ) -> (Tensor<1>, Tensor<1>, Tensor<1>) {
         let [b, n, r, _] = lanes.control.dims();
         let device = lanes.control.device();
@@ -381,15 +471,11 @@ impl SetCriterion {
             lanes.logits.clone().reshape([b * n, 2]),
             &y,
             &[self.weights.lane_no_object, 1.0],
+            norms.lane_class,
         );
         if matched.len() == 0 {
             return (class, zero(&device), zero(&device));
         }
-        let num_lanes = targets
-            .iter()
-            .map(SampleTargets::num_lanes)
-            .sum::<usize>()
-            .max(1);
         let pred = matched.gather(lanes.control.clone().reshape([b * n, 2 * r]));
         let gt: Vec<f32> = matched
             .pairs
@@ -397,8 +483,8 @@ impl SetCriterion {
             .flat_map(|&(s, t)| targets[s].lane_control[t].iter().flatten().copied())
             .collect();
         let gt = matrix(gt, matched.len(), 2 * r, &device);
-        let control = (pred - gt).abs().sum() / num_lanes as f64;
-        let association = self.association(lanes, targets, matches);
+        let control = (pred - gt).abs().sum() / norms.lanes;
+        let association = self.association(lanes, targets, matches, norms.pairs);
         (class, control, association)
     }
 
@@ -408,6 +494,7 @@ impl SetCriterion {
         lanes: &model::LaneOutput,
         targets: &[SampleTargets],
         matches: &[SampleMatch],
+        norm: f64,
     ) -> Tensor<1> {
         let [b, n, _] = lanes.assoc_logits.dims();
         let device = lanes.assoc_logits.device();
@@ -438,7 +525,7 @@ impl SetCriterion {
         let pos = matrix(pos, pairs, 1, &device);
         let neg = matrix(neg, pairs, 1, &device);
         let loss = softplus(x.clone().neg(), 1.0) * pos + softplus(x, 1.0) * neg;
-        loss.sum() / pairs as f64
+        loss.sum() / norm
     }
 
     fn object_terms(
@@ -446,6 +533,7 @@ impl SetCriterion {
         objects: &model::ObjectOutput,
         targets: &[SampleTargets],
         matches: &[SampleMatch],
+        norms: &Normalizers,
     ) -> (Tensor<1>, Tensor<1>, Tensor<1>, Tensor<1>) {
         let [b, m, c1] = objects.logits.dims();
         let device = objects.boxes.device();
@@ -457,15 +545,12 @@ impl SetCriterion {
             objects.logits.clone().reshape([b * m, c1]),
             &y,
             &class_weights,
+            norms.object_class,
         );
         if matched.len() == 0 {
             return (class, zero(&device), zero(&device), zero(&device));
         }
-        let num_objects = targets
-            .iter()
-            .map(SampleTargets::num_objects)
-            .sum::<usize>()
-            .max(1) as f64;
+        let num_objects = norms.objects;
         let pred = matched.gather(objects.boxes.clone().reshape([b * m, 5]));
         let gt: Vec<f32> = matched
             .pairs

@@ -53,6 +53,8 @@ pub mod schedule;
 mod targets;
 pub mod trainer;
 
-pub use criterion::{LossTerms, LossValues, LossWeights, SetCriterion, matched_control_error};
+pub use criterion::{
+    LossTerms, LossValues, LossWeights, Normalizers, SetCriterion, matched_control_error,
+};
 pub use matcher::{CostMatrix, HungarianMatcher, MatcherConfig, SampleCosts, SampleMatch};
 pub use targets::{SampleTargets, TargetError};

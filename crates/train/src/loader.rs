@@ -128,6 +128,32 @@ impl HostBatch {
         self.cameras.len()
     }
 
+    /// The batch cut into at most `n` consecutive shards whose sizes differ by at most one
+    /// (fewer when the batch has fewer than `n` samples; none empty), for data-parallel
+    /// workers.
+    pub fn shards(&self, n: usize) -> Vec<HostBatch> {
+        let len = self.len();
+        let n = n.clamp(1, len.max(1));
+        let per_sample = self.pixels.len() / len.max(1);
+        let mut out = Vec::with_capacity(n);
+        let mut start = 0;
+        for k in 0..n {
+            let end = start + len / n + usize::from(k < len % n);
+            if end > start {
+                out.push(HostBatch {
+                    step: self.step,
+                    indices: self.indices[start..end].to_vec(),
+                    pixels: self.pixels[start * per_sample..end * per_sample].to_vec(),
+                    cameras: self.cameras[start..end].to_vec(),
+                    targets: self.targets[start..end].to_vec(),
+                    input_size: self.input_size,
+                });
+            }
+            start = end;
+        }
+        out
+    }
+
     /// Whether the batch is empty.
     pub fn is_empty(&self) -> bool {
         self.cameras.is_empty()
@@ -404,5 +430,55 @@ mod tests {
         seen.sort_unstable();
         assert_eq!(seen, (0..n).collect::<Vec<_>>());
         assert!(step_positions(0, 4, 0, 0).is_empty());
+    }
+
+    #[test]
+    fn shards_cut_a_batch_in_order_without_empty_ones() {
+        let [h, w] = [2, 3];
+        let per_sample = 3 * h * w;
+        let camera = Pinhole {
+            fx: 10.0,
+            fy: 10.0,
+            cx: 1.5,
+            cy: 1.0,
+            width: w as u32,
+            height: h as u32,
+        };
+        let batch = |n: usize| HostBatch {
+            step: 4,
+            indices: (10..10 + n).collect(),
+            pixels: (0..n * per_sample).map(|v| v as f32).collect(),
+            cameras: (0..n)
+                .map(|i| SampleCamera {
+                    camera,
+                    height: 1.0 + i as f64,
+                    left_hand_traffic: i % 2 == 1,
+                })
+                .collect(),
+            targets: (0..n)
+                .map(|i| SampleTargets {
+                    object_classes: vec![i],
+                    ..SampleTargets::default()
+                })
+                .collect(),
+            input_size: [h, w],
+        };
+        let b = batch(5);
+        let shards = b.shards(2);
+        assert_eq!(
+            shards.iter().map(HostBatch::len).collect::<Vec<_>>(),
+            [3, 2]
+        );
+        assert_eq!(shards[1].indices, [13, 14]);
+        assert_eq!(shards[1].cameras, b.cameras[3..]);
+        assert_eq!(shards[1].targets, b.targets[3..]);
+        assert_eq!(shards[1].pixels, b.pixels[3 * per_sample..]);
+        assert!(shards.iter().all(|s| s.step == 4 && s.input_size == [h, w]));
+        let glued: Vec<f32> = shards.iter().flat_map(|s| s.pixels.clone()).collect();
+        assert_eq!(glued, b.pixels);
+        // More workers than samples: one sample each, no empty shard; one worker: the batch.
+        assert_eq!(batch(2).shards(4).len(), 2);
+        assert_eq!(b.shards(1)[0].indices, b.indices);
+        assert_eq!(b.shards(5).iter().map(HostBatch::len).max(), Some(1));
     }
 }

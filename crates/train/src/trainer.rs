@@ -74,6 +74,9 @@ pub enum TrainError {
         /// Its value.
         value: f64,
     },
+    /// A data-parallel worker's thread pool could not be started.
+    #[error("cannot start the training workers' threads (set workers = 1 in the config): {0}")]
+    Workers(String),
     /// The evaluation failed.
     #[error("validation at step {step}: {message}")]
     Eval {
@@ -384,7 +387,7 @@ pub fn train(
         .freeze_leading(cfg.optimizer.frozen_backbone_layers);
     run.save_config(&cfg.to_json())?;
 
-    let stepper = Stepper::new(cfg, ad.clone(), total);
+    let stepper = Stepper::new(cfg, ad.clone(), total)?;
     // Validation runs every `eval_every` steps and at the end, when there is a val split.
     let val =
         Some(ValSet::load(&ds, cfg.eval_limit, cfg.model.input_size)?).filter(|v| !v.gt.is_empty());
@@ -482,28 +485,61 @@ pub struct StepOutcome {
 
 /// The optimisation step of a run (SPEC §7), shared by [`train`] and `bevgraph bench
 /// train` (which times it against the PyTorch reference).
+///
+/// With [`TrainConfig::workers`] > 1 the step is data-parallel on the CPU: the batch is cut
+/// into shards ([`HostBatch::shards`]), worker `k` forwards and backwards shard `k` on a
+/// replica of the model (the same parameters as fresh autodiff leaves, so each shard has
+/// its own graph) in its own thread pool, and the gradients are summed. Every shard's
+/// loss divides by the whole batch's [`Normalizers`], so the sum is the batch's loss and
+/// its gradient (but for the batch norms, which see their shard). One worker per core
+/// scales better than one pass on all cores: much of a step (small kernels, the autodiff
+/// bookkeeping, matching) runs on one thread.
 pub struct Stepper<'a> {
     cfg: &'a TrainConfig,
     criterion: SetCriterion,
     device: Device,
     total: u64,
+    /// One pool per worker (none with one worker: the step runs on the caller's pool).
+    /// They live as long as the stepper, so each worker keeps its thread, which is what
+    /// burn's batch-norm running statistics (one slot per thread, averaged) rely on.
+    pools: Vec<rayon::ThreadPool>,
 }
 
 impl<'a> Stepper<'a> {
     /// The step of `cfg` for a run of `total` steps (the schedule's length) on the autodiff
-    /// `device` that the model lives on.
-    pub fn new(cfg: &'a TrainConfig, device: Device, total: u64) -> Self {
+    /// `device` that the model lives on. The workers' pools share the threads of the
+    /// current rayon pool (`RAYON_NUM_THREADS`, or one per core): at least one each.
+    ///
+    /// # Errors
+    /// [`TrainError::Workers`] when a worker thread cannot be started.
+    pub fn new(cfg: &'a TrainConfig, device: Device, total: u64) -> Result<Self, TrainError> {
         let criterion = SetCriterion::new(
             HungarianMatcher::new(cfg.matcher.clone()),
             cfg.loss.clone(),
             cfg.model.aux_loss,
         );
-        Stepper {
+        let workers = cfg.workers.max(1);
+        let pools = if workers == 1 {
+            Vec::new()
+        } else {
+            let threads = (rayon::current_num_threads() / workers).max(1);
+            (0..workers)
+                .map(|k| {
+                    rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .thread_name(move |i| format!("train-worker-{k}.{i}"))
+                        .build()
+                        .map_err(|e| TrainError::Workers(e.to_string()))
+                })
+                .collect::<Result<_, _>>()?
+        };
+        Ok(Stepper {
             cfg,
             criterion,
             device,
             total,
-        }
+            pools,
+        })
     }
 
     /// The scheduled learning rates of `step`: the transformer and heads', the backbone's.
@@ -515,9 +551,9 @@ impl<'a> Stepper<'a> {
         )
     }
 
-    /// Step `step` on `batch`: the dropout seed of the step, forward, matching and loss,
-    /// the NaN guard, backward, global-norm clipping, the scheduled learning rates and the
-    /// AdamW update. Returns the updated model.
+    /// Step `step` on `batch`: the dropout seed of the step, forward, matching and loss
+    /// (by the workers, see the type's doc), the NaN guard, backward, global-norm clipping,
+    /// the scheduled learning rates and the AdamW update. Returns the updated model.
     ///
     /// # Errors
     /// [`TrainError::NonFinite`] for a non-finite loss term or gradient norm.
@@ -530,11 +566,8 @@ impl<'a> Stepper<'a> {
     ) -> Result<(Stsu, StepOutcome), TrainError> {
         let cfg = self.cfg;
         self.device.seed(step_seed(cfg.seed, step));
-        let output = model.forward(batch.to_input(&self.device));
-        let (terms, _) = self.criterion.forward(&output, &batch.targets);
-        let loss = terms.values();
+        let (loss, grads) = self.gradients(&model, batch);
         guard(step, &loss)?;
-        let grads = GradientsParams::from_grads(terms.total.backward(), &model);
         let (grads, grad_norm) = clip_global_norm(&model, grads, cfg.optimizer.clip_norm);
         if !grad_norm.is_finite() {
             return Err(TrainError::NonFinite {
@@ -555,6 +588,82 @@ impl<'a> Stepper<'a> {
             },
         ))
     }
+
+    /// The loss of `batch` and its gradients with respect to `model`'s parameters: one
+    /// pass, or the workers' shards summed.
+    pub fn gradients(&self, model: &Stsu, batch: &HostBatch) -> (LossValues, GradientsParams) {
+        // One pass over `shard` of `batch` (the loss normalised by the whole batch).
+        let pass = |model: &Stsu, shard: &HostBatch| {
+            let output = model.forward(shard.to_input(&self.device));
+            let norms = self.criterion.normalizers(&output, &batch.targets);
+            let (terms, _) = self
+                .criterion
+                .forward_normalized(&output, &shard.targets, &norms);
+            let grads = GradientsParams::from_grads(terms.total.backward(), model);
+            (terms.values(), grads)
+        };
+        let shards = batch.shards(self.pools.len());
+        if shards.len() < 2 {
+            return pass(model, batch);
+        }
+        // Worker 0 steps the model itself, the others replicas (`fork`: the same values as
+        // new leaves on the same device, so the autodiff graphs stay apart).
+        let replicas: Vec<Stsu> = (1..shards.len())
+            .map(|_| model.clone().fork(&self.device))
+            .collect();
+        let pass = &pass;
+        let mut results = std::thread::scope(|scope| {
+            let others: Vec<_> = replicas
+                .into_iter()
+                .zip(&shards[1..])
+                .zip(&self.pools[1..])
+                .map(|((replica, shard), pool)| {
+                    scope.spawn(move || pool.install(|| pass(&replica, shard)))
+                })
+                .collect();
+            let first = self.pools[0].install(|| pass(model, &shards[0]));
+            let mut all = vec![first];
+            for worker in others {
+                all.push(
+                    worker
+                        .join()
+                        .unwrap_or_else(|p| std::panic::resume_unwind(p)),
+                );
+            }
+            all
+        })
+        .into_iter();
+        let (mut loss, mut grads) = results
+            .next()
+            .unwrap_or_else(|| unreachable!("at least two shards"));
+        for (l, g) in results {
+            loss = loss + l;
+            grads = add_gradients(model, grads, g);
+        }
+        (loss, grads)
+    }
+}
+
+/// `a + b` per parameter of `module` (a parameter in only one of them keeps its gradient).
+fn add_gradients<M: Module>(module: &M, a: GradientsParams, b: GradientsParams) -> GradientsParams {
+    struct Sum {
+        a: GradientsParams,
+        b: GradientsParams,
+    }
+    impl ModuleVisitor for Sum {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            if let Some(g) = self.b.remove::<D>(p.id) {
+                let sum = match self.a.remove::<D>(p.id) {
+                    Some(a) => a + g,
+                    None => g,
+                };
+                self.a.register(p.id, sum);
+            }
+        }
+    }
+    let mut sum = Sum { a, b };
+    module.visit(&mut sum);
+    sum.a
 }
 
 /// The NaN guard: the first non-finite loss term.

@@ -391,6 +391,81 @@ fn aux_layers_add_their_own_matched_terms() {
     assert!((terms.values().total - last.total).abs() < 1e-5);
 }
 
+impl Layer {
+    /// Samples `range` of the batch.
+    fn shard(&self, range: std::ops::Range<usize>) -> Layer {
+        Layer {
+            lane_logits: self.lane_logits[range.clone()].to_vec(),
+            control: self.control[range.clone()].to_vec(),
+            assoc: self.assoc[range.clone()].to_vec(),
+            object_logits: self.object_logits[range.clone()].to_vec(),
+            boxes: self.boxes[range].to_vec(),
+        }
+    }
+}
+
+#[test]
+fn shards_normalised_by_the_batch_add_up_to_the_batch_loss() {
+    // What the trainer's data-parallel workers rely on: each shard divides by the whole
+    // batch's counts, so the shards' terms (and gradients) sum to the batch's.
+    let device = Device::flex().autodiff();
+    let (layer, targets) = case();
+    let mut aux = layer.clone();
+    for s in 0..2 {
+        aux.control[s].rotate_left(1);
+        aux.boxes[s].rotate_left(1);
+    }
+    let weights = LossWeights::new()
+        .with_lane_no_object(0.5)
+        .with_object_no_object(0.2);
+    let crit = criterion(weights, true);
+    let (t, ta) = (layer.tensors(&device), aux.tensors(&device));
+    let whole = output(&t, std::slice::from_ref(&ta));
+    let (want, _) = crit.forward(&whole, &targets);
+    let norms = crit.normalizers(&whole, &targets);
+    // Sample 0 has 3 GT lanes and 2 objects, sample 1 one lane and none; 4 lane queries
+    // and 3 object queries each.
+    assert_eq!(norms.lanes, 4.0);
+    assert_eq!(norms.pairs, 9.0 + 1.0);
+    assert_eq!(norms.objects, 2.0);
+    assert!((norms.lane_class - (4.0 + 4.0 * 0.5)).abs() < 1e-12);
+    assert!((norms.object_class - (2.0 + 4.0 * 0.2)).abs() < 1e-12);
+    let mut sum = LossValues::default();
+    let mut grads = Vec::new();
+    for range in [0..1, 1..2] {
+        let (st, sa) = (
+            layer.shard(range.clone()).tensors(&device),
+            aux.shard(range.clone()).tensors(&device),
+        );
+        let (terms, _) = crit.forward_normalized(
+            &output(&st, std::slice::from_ref(&sa)),
+            &targets[range],
+            &norms,
+        );
+        sum = sum + terms.values();
+        let g = terms.total.backward();
+        let control = st.control.grad(&g).expect("control gradient");
+        grads.push(control.into_data().try_to_vec::<f32>().expect("f32"));
+    }
+    let want_values = want.values();
+    assert_close(&sum, &want_values, 1e-6);
+    assert!((sum.aux_total - want_values.aux_total).abs() < 1e-6);
+    // The gradient of the whole batch's control points is the shards' side by side.
+    let g = want.total.backward();
+    let whole_grad = t
+        .control
+        .grad(&g)
+        .expect("control gradient")
+        .into_data()
+        .try_to_vec::<f32>()
+        .expect("f32");
+    let shards: Vec<f32> = grads.concat();
+    assert_eq!(whole_grad.len(), shards.len());
+    for (a, b) in whole_grad.iter().zip(&shards) {
+        assert!((a - b).abs() <= 1e-6 * (1.0 + a.abs()), "{a} vs {b}");
+    }
+}
+
 #[test]
 fn gradients_reach_every_output() {
     let device = Device::flex().autodiff();

@@ -1,7 +1,8 @@
 //! The training loop on a tiny synthetic dataset: it trains and logs finite losses, writes
 //! `best` / `last` checkpoints that load, resumes at the right step with the same final
 //! weights as an uninterrupted run, stops on a NaN with a clear message, and overfits one
-//! small batch; frozen backbone layers stay as they were through a resume.
+//! small batch; frozen backbone layers stay as they were through a resume; data-parallel
+//! workers give the one-pass gradient and train.
 
 mod common;
 
@@ -10,7 +11,7 @@ use std::path::{Path, PathBuf};
 use burn::prelude::*;
 use common::{named_float_tensors, synth};
 use train::config::{Duration, TrainConfig};
-use train::trainer::{Silent, TrainError, TrainOptions, train};
+use train::trainer::{Silent, Stepper, TrainError, TrainOptions, train, train_split};
 
 fn tiny_config() -> TrainConfig {
     let path = concat!(
@@ -299,4 +300,146 @@ fn frozen_backbone_layers_keep_their_weights_through_a_resume() {
         changed.iter().any(|p| !p.starts_with("backbone.")),
         "the heads are trained: {changed:?}"
     );
+}
+
+/// Every parameter's gradient in `grads`, by parameter path, for `model`'s parameters.
+fn gradient_values(
+    model: &model::Stsu,
+    grads: &burn::optim::GradientsParams,
+) -> Vec<(String, Vec<f32>)> {
+    struct Collect<'a> {
+        grads: &'a burn::optim::GradientsParams,
+        path: Vec<String>,
+        out: Vec<(String, Vec<f32>)>,
+    }
+    impl burn::module::ModuleVisitor for Collect<'_> {
+        fn enter_module(&mut self, name: &str, _container: &str) {
+            self.path.push(name.to_owned());
+        }
+        fn exit_module(&mut self, _name: &str, _container: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+            if let Some(g) = self.grads.get::<D>(p.id) {
+                let values = g.into_data().try_to_vec::<f32>().expect("f32");
+                self.out.push((self.path.join("."), values));
+            }
+        }
+    }
+    let mut c = Collect {
+        grads,
+        path: Vec::new(),
+        out: Vec::new(),
+    };
+    model.visit(&mut c);
+    c.out
+}
+
+#[test]
+fn two_workers_give_the_one_pass_gradient() {
+    let _serial = serial();
+    let data = dataset(12); // 9 train samples
+    let mut cfg = tiny_config();
+    cfg.batch_size = 5; // shards of 3 and 2 samples
+    cfg.augment.probability = 0.0;
+    cfg.model.transformer.dropout = 0.0;
+    cfg.model.head.aspp.dropout = 0.0;
+    let ds = data::dataset::Dataset::open(&data.dir).expect("dataset");
+    let (train_idx, settings) = train_split(&cfg, &ds, &data.dir).expect("split");
+    let batch = train::loader::build_batch(&ds, &train_idx, &settings, 0).expect("batch");
+    assert_eq!(batch.len(), 5);
+    let ad = Device::flex().autodiff();
+    ad.seed(1);
+    let mut net = cfg.model.init(&ad);
+    // Batch norms on their running statistics: in training mode each shard's batch norms
+    // see the shard's statistics, not the batch's (as DistributedDataParallel), and then the
+    // gradients differ by design. Everything else trains.
+    net.backbone = net.backbone.freeze_leading(cfg.model.backbone.num_layers());
+    net.head = net.head.freeze();
+    let one = Stepper::new(&cfg, ad.clone(), 1).expect("one worker");
+    let mut two_cfg = cfg.clone();
+    two_cfg.workers = 2;
+    let two = Stepper::new(&two_cfg, ad.clone(), 1).expect("two workers");
+    let (loss_one, grads_one) = one.gradients(&net, &batch);
+    let (loss_two, grads_two) = two.gradients(&net, &batch);
+    for (name, a, b) in [
+        ("total", loss_one.total, loss_two.total),
+        ("lane_class", loss_one.lane_class, loss_two.lane_class),
+        ("lane_control", loss_one.lane_control, loss_two.lane_control),
+        ("association", loss_one.association, loss_two.association),
+        ("object_class", loss_one.object_class, loss_two.object_class),
+        ("aux_total", loss_one.aux_total, loss_two.aux_total),
+    ] {
+        assert!(
+            (a - b).abs() <= 1e-5 * (1.0 + a.abs()),
+            "{name}: {a} vs {b}"
+        );
+    }
+    let (g1, g2) = (
+        gradient_values(&net, &grads_one),
+        gradient_values(&net, &grads_two),
+    );
+    assert!(g1.len() > 20, "{} parameters with gradients", g1.len());
+    assert_eq!(
+        g1.iter().map(|g| &g.0).collect::<Vec<_>>(),
+        g2.iter().map(|g| &g.0).collect::<Vec<_>>(),
+        "the same parameters have gradients"
+    );
+    for ((path, a), (_, b)) in g1.iter().zip(&g2) {
+        // Relative to the tensor's largest entry; some are all but zero (the first decoder
+        // layer's self-attention query weights: ~1e-6).
+        let scale = a.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let worst = a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(
+            worst <= 1e-4 * scale + 1e-8,
+            "{path}: off by {worst} (largest {scale})"
+        );
+    }
+    // The same workers again give the same gradients bit for bit (no dropout here).
+    let (_, again) = two.gradients(&net, &batch);
+    assert_eq!(gradient_values(&net, &again), g2);
+}
+
+#[test]
+fn two_workers_train_their_batch_norms_and_resume() {
+    let _serial = serial();
+    let data = dataset(8);
+    let tmp = tempfile::tempdir().expect("tmp");
+    let mut cfg = tiny_config();
+    cfg.workers = 2;
+    let run = tmp.path().join("run");
+    let stopped = TrainOptions {
+        stop_at: Some(3),
+        ..opts(&run, false)
+    };
+    train(&cfg, &data.dir, &stopped, &mut Silent).expect("three steps");
+    let mid = named_weights(&run.join("last"));
+    let summary = train(&cfg, &data.dir, &opts(&run, true), &mut Silent).expect("resumes");
+    assert_eq!((summary.first_step, summary.steps), (3, 6));
+    let end = named_weights(&run.join("last"));
+    let steps: Vec<_> = log_lines(&run)
+        .into_iter()
+        .filter(|l| l["kind"] == "step")
+        .collect();
+    assert_eq!(steps.len(), 6);
+    assert!(
+        steps
+            .iter()
+            .all(|l| l["loss"]["total"].as_f64().is_some_and(f64::is_finite))
+    );
+    // Both the parameters and the running statistics the workers' batch norms kept moved.
+    let moved = |suffix: &str| {
+        mid.iter()
+            .zip(&end)
+            .any(|((p, a), (_, b))| p.ends_with(suffix) && a != b)
+    };
+    assert!(moved(".weight"), "no parameter changed");
+    assert!(
+        moved("running_mean"),
+        "no batch norm's running mean changed"
+    );
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("train.json")).expect("train.json"))
+            .expect("json");
+    assert_eq!(saved["workers"], 2);
 }
