@@ -12,7 +12,6 @@ use clap::Args;
 use data::dataset::Dataset;
 use geom::{Pinhole, Roi};
 use image::RgbImage;
-use image::imageops::FilterType;
 use indicatif::{ProgressBar, ProgressStyle};
 use model::refine::{RefineConfig, RefineInput, RefineNet};
 use model::{PostProcess, SampleCamera, StsuInput};
@@ -776,16 +775,9 @@ fn predict_batch(
         let img = data::dataset::read_image(&job.path)?;
         let camera = camera_for(job, img.width(), img.height());
         job.camera = Some(camera);
-        let resized = if img.dimensions() == (wu, hu) {
-            img.clone()
-        } else {
-            image::imageops::resize(&img, wu, hu, FilterType::Triangle)
-        };
-        // HWC u8 to CHW in [0, 1].
-        let raw = resized.as_raw();
-        for c in 0..3 {
-            pixels.extend(raw.iter().skip(c).step_by(3).map(|&v| f32::from(v) / 255.0));
-        }
+        pixels.extend(data::dataset::chw_pixels(&data::dataset::input_image(
+            &img, wu, hu,
+        )));
         cameras.push(SampleCamera {
             camera,
             height: job.height,

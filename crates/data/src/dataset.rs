@@ -602,6 +602,33 @@ pub fn read_image(path: &Path) -> Result<image::RgbImage, DataError> {
     })
 }
 
+/// `img` at the network's input size `w x h`: resized bilinearly (`image`'s `Triangle`
+/// filter) unless it already has that size. Training and `bevgraph predict` both go
+/// through here, so the network sees the same pixels in both.
+pub fn input_image(img: &image::RgbImage, w: u32, h: u32) -> std::borrow::Cow<'_, image::RgbImage> {
+    if img.dimensions() == (w, h) {
+        std::borrow::Cow::Borrowed(img)
+    } else {
+        std::borrow::Cow::Owned(image::imageops::resize(
+            img,
+            w,
+            h,
+            image::imageops::FilterType::Triangle,
+        ))
+    }
+}
+
+/// An RGB image's pixels as the network reads them: channel-major (`3 x H x W`), in
+/// `[0, 1]`.
+pub fn chw_pixels(img: &image::RgbImage) -> Vec<f32> {
+    let raw = img.as_raw();
+    let mut out = Vec::with_capacity(raw.len());
+    for c in 0..3 {
+        out.extend(raw.iter().skip(c).step_by(3).map(|&v| f32::from(v) / 255.0));
+    }
+    out
+}
+
 /// Decodes a mask PNG (any grey or colour PNG; nonzero = set) of the expected size.
 pub fn decode_mask_png(bytes: &[u8], rows: usize, cols: usize) -> Result<Mask, String> {
     let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)

@@ -27,8 +27,6 @@ use std::thread::JoinHandle;
 use burn::prelude::*;
 use data::dataset::{Dataset, SampleRecord};
 use geom::{Parametrisation, Pinhole, Rng, Roi};
-use image::RgbImage;
-use image::imageops::FilterType;
 use model::{SampleCamera, StsuInput};
 use scene::{ClassList, Scene};
 
@@ -225,11 +223,7 @@ pub fn prepare_sample(
         u32::try_from(h).map_err(|e| image_err(e.to_string()))?,
         u32::try_from(w).map_err(|e| image_err(e.to_string()))?,
     );
-    let resized = if img.dimensions() == (wu, hu) {
-        img
-    } else {
-        image::imageops::resize(&img, wu, hu, FilterType::Triangle)
-    };
+    let resized = data::dataset::input_image(&img, wu, hu).into_owned();
     let camera = scaled_camera(&record.camera, wu, hu);
     let (image, scene) = if beta > 0.0 {
         let fit: Parametrisation = dataset.meta.bezier.parametrisation.into();
@@ -241,7 +235,7 @@ pub fn prepare_sample(
         (resized, record.scene.clone())
     };
     Ok(PreparedSample {
-        pixels: chw(&image),
+        pixels: data::dataset::chw_pixels(&image),
         camera: SampleCamera {
             camera,
             height: record.camera_height,
@@ -261,16 +255,6 @@ fn scaled_camera(camera: &Pinhole, w: u32, h: u32) -> Pinhole {
     k.width = w;
     k.height = h;
     k
-}
-
-/// HWC u8 to CHW in `[0, 1]`.
-fn chw(img: &RgbImage) -> Vec<f32> {
-    let raw = img.as_raw();
-    let mut out = Vec::with_capacity(raw.len());
-    for c in 0..3 {
-        out.extend(raw.iter().skip(c).step_by(3).map(|&v| f32::from(v) / 255.0));
-    }
-    out
 }
 
 /// Builds the batch of `step` (see the module doc).
