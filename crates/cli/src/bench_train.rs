@@ -34,7 +34,8 @@ the pretrained backbone (the same work). Each timed step is one optimisation ste
 are read back; the median of --steps after --warmup untimed steps is reported. With
 --torch-python the reference gets the same initial weights, batches, targets and learning
 rates (written to --export DIR, default bench-out/train/<config>) and runs the same step:
-the ratio is ours / PyTorch in samples per second.";
+the ratio is ours / PyTorch in samples per second. Ours runs the config's data-parallel
+workers (--workers 1: one pass, as PyTorch's step always is).";
 
 /// Arguments of `bevgraph bench train`.
 #[derive(Debug, Args)]
