@@ -364,12 +364,7 @@ fn every_term_matches_a_scalar_computation() {
 fn aux_layers_add_their_own_matched_terms() {
     let device = Device::flex().autodiff();
     let (layer, targets) = case();
-    // The aux layer: queries permuted, so that it matches differently.
-    let mut aux = layer.clone();
-    for s in 0..2 {
-        aux.control[s].rotate_left(1);
-        aux.boxes[s].rotate_left(1);
-    }
+    let aux = layer.permuted();
     let (t, ta) = (layer.tensors(&device), aux.tensors(&device));
     let out = output(&t, std::slice::from_ref(&ta));
     let weights = LossWeights::new()
@@ -392,6 +387,16 @@ fn aux_layers_add_their_own_matched_terms() {
 }
 
 impl Layer {
+    /// An aux layer for this one: its queries permuted, so that it matches differently.
+    fn permuted(&self) -> Layer {
+        let mut aux = self.clone();
+        for s in 0..aux.control.len() {
+            aux.control[s].rotate_left(1);
+            aux.boxes[s].rotate_left(1);
+        }
+        aux
+    }
+
     /// Samples `range` of the batch.
     fn shard(&self, range: std::ops::Range<usize>) -> Layer {
         Layer {
@@ -410,11 +415,7 @@ fn shards_normalised_by_the_batch_add_up_to_the_batch_loss() {
     // batch's counts, so the shards' terms (and gradients) sum to the batch's.
     let device = Device::flex().autodiff();
     let (layer, targets) = case();
-    let mut aux = layer.clone();
-    for s in 0..2 {
-        aux.control[s].rotate_left(1);
-        aux.boxes[s].rotate_left(1);
-    }
+    let aux = layer.permuted();
     let weights = LossWeights::new()
         .with_lane_no_object(0.5)
         .with_object_no_object(0.2);

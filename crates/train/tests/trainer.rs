@@ -9,7 +9,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
-use common::{named_float_tensors, synth};
+use common::{named_float_tensors, named_gradients, synth};
 use train::config::{Duration, TrainConfig};
 use train::trainer::{Silent, Stepper, TrainError, TrainOptions, train, train_split};
 
@@ -302,39 +302,6 @@ fn frozen_backbone_layers_keep_their_weights_through_a_resume() {
     );
 }
 
-/// Every parameter's gradient in `grads`, by parameter path, for `model`'s parameters.
-fn gradient_values(
-    model: &model::Stsu,
-    grads: &burn::optim::GradientsParams,
-) -> Vec<(String, Vec<f32>)> {
-    struct Collect<'a> {
-        grads: &'a burn::optim::GradientsParams,
-        path: Vec<String>,
-        out: Vec<(String, Vec<f32>)>,
-    }
-    impl burn::module::ModuleVisitor for Collect<'_> {
-        fn enter_module(&mut self, name: &str, _container: &str) {
-            self.path.push(name.to_owned());
-        }
-        fn exit_module(&mut self, _name: &str, _container: &str) {
-            self.path.pop();
-        }
-        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
-            if let Some(g) = self.grads.get::<D>(p.id) {
-                let values = g.into_data().try_to_vec::<f32>().expect("f32");
-                self.out.push((self.path.join("."), values));
-            }
-        }
-    }
-    let mut c = Collect {
-        grads,
-        path: Vec::new(),
-        out: Vec::new(),
-    };
-    model.visit(&mut c);
-    c.out
-}
-
 #[test]
 fn two_workers_give_the_one_pass_gradient() {
     let _serial = serial();
@@ -376,8 +343,8 @@ fn two_workers_give_the_one_pass_gradient() {
         );
     }
     let (g1, g2) = (
-        gradient_values(&net, &grads_one),
-        gradient_values(&net, &grads_two),
+        named_gradients(&net, &grads_one),
+        named_gradients(&net, &grads_two),
     );
     assert!(g1.len() > 20, "{} parameters with gradients", g1.len());
     assert_eq!(
@@ -397,7 +364,7 @@ fn two_workers_give_the_one_pass_gradient() {
     }
     // The same workers again give the same gradients bit for bit (no dropout here).
     let (_, again) = two.gradients(&net, &batch);
-    assert_eq!(gradient_values(&net, &again), g2);
+    assert_eq!(named_gradients(&net, &again), g2);
 }
 
 #[test]

@@ -46,12 +46,31 @@ pub fn synth(dir: &Path, n: usize, seed: u64) {
 /// Every float tensor of `net` (parameters and batch-norm running statistics) with its
 /// parameter path (`backbone.ResNet.conv1.weight`), in visiting order.
 pub fn named_float_tensors<M: burn::module::Module>(net: &M) -> Vec<(String, Vec<f32>)> {
+    named_floats(net, None)
+}
+
+/// The gradient in `grads` of every parameter of `net` that has one, with its parameter
+/// path, in visiting order.
+#[allow(dead_code)] // each test crate compiles this module; only trainer.rs uses this one
+pub fn named_gradients<M: burn::module::Module>(
+    net: &M,
+    grads: &burn::optim::GradientsParams,
+) -> Vec<(String, Vec<f32>)> {
+    named_floats(net, Some(grads))
+}
+
+/// The float tensors of `net`, or with `grads` their gradients, by parameter path.
+fn named_floats<M: burn::module::Module>(
+    net: &M,
+    grads: Option<&burn::optim::GradientsParams>,
+) -> Vec<(String, Vec<f32>)> {
     use burn::prelude::*;
-    struct Collect {
+    struct Collect<'a> {
+        grads: Option<&'a burn::optim::GradientsParams>,
         path: Vec<String>,
         out: Vec<(String, Vec<f32>)>,
     }
-    impl burn::module::ModuleVisitor for Collect {
+    impl burn::module::ModuleVisitor for Collect<'_> {
         fn enter_module(&mut self, name: &str, _container: &str) {
             self.path.push(name.to_owned());
         }
@@ -59,11 +78,18 @@ pub fn named_float_tensors<M: burn::module::Module>(net: &M) -> Vec<(String, Vec
             self.path.pop();
         }
         fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
-            let values = p.val().into_data().try_to_vec::<f32>().expect("f32");
-            self.out.push((self.path.join("."), values));
+            let tensor = match self.grads {
+                None => Some(p.val()),
+                Some(g) => g.get::<D>(p.id),
+            };
+            if let Some(t) = tensor {
+                let values = t.into_data().try_to_vec::<f32>().expect("f32");
+                self.out.push((self.path.join("."), values));
+            }
         }
     }
     let mut c = Collect {
+        grads,
         path: Vec::new(),
         out: Vec::new(),
     };
