@@ -82,13 +82,8 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
     let threads = rayon_threads().unwrap_or_else(|| crate::resolve_threads(0));
     let mut cfg = TrainConfig::load(&a.config)?;
     if let Some(n) = a.workers {
-        anyhow::ensure!(
-            n as usize <= cfg.batch_size,
-            "--workers {n}: at most the batch size of {} ({})",
-            a.config.display(),
-            cfg.batch_size
-        );
-        cfg.workers = n as usize;
+        cfg.set_workers(n as usize)
+            .map_err(|m| anyhow::anyhow!("--workers {n} for {}: {m}", a.config.display()))?;
     }
     let ds =
         Arc::new(Dataset::open(&a.data).with_context(|| format!("opening {}", a.data.display()))?);

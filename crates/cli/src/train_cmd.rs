@@ -187,13 +187,8 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         cfg.loader.threads = crate::resolve_threads(t);
     }
     if let Some(n) = a.workers {
-        anyhow::ensure!(
-            n as usize <= cfg.batch_size,
-            "--workers {n}: at most the batch size of {} ({})",
-            config_path.display(),
-            cfg.batch_size
-        );
-        cfg.workers = n as usize;
+        cfg.set_workers(n as usize)
+            .map_err(|m| anyhow::anyhow!("--workers {n} for {}: {m}", config_path.display()))?;
     }
     let default_weights = cfg.pretrained.as_deref() == Some(Path::new(DEFAULT_PRETRAINED));
     if let (false, true, Some(dir)) = (

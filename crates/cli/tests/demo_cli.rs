@@ -90,11 +90,11 @@ fn the_shipped_demo_model_runs_and_has_learned() {
     .expect("metrics JSON");
     // An untrained network's queries sit on a few curves (detection about 0.2 in the
     // training recipe's study, 0.65 after 100 steps here); the demo model finds about
-    // three quarters of the lanes (73% on 40 samples).
+    // three quarters of the lanes (74% on 40 samples).
     let detection = json["lanes"]["detection"].as_f64().expect("detection");
     assert!(detection > 0.5, "detection {detection}\n{stdout}");
     // It ships its refinement net: every sample has a semantic map, scored beside the raw
-    // boxes, and the map scores better than the boxes (9.7 vs 1.0 mIoU on its val split).
+    // boxes, and the map scores better than the boxes (8.8 vs 1.2 mIoU on its val split).
     let objects = &json["objects"];
     let refined = &objects["refined"];
     assert_eq!(refined["samples_with_map"].as_u64(), Some(6), "{objects}");

@@ -439,6 +439,17 @@ impl TrainConfig {
         Ok(cfg)
     }
 
+    /// Sets [`TrainConfig::workers`] (a command-line override), checked as the config's own
+    /// key is.
+    ///
+    /// # Errors
+    /// What is wrong with `workers` for this config's batch size.
+    pub fn set_workers(&mut self, workers: usize) -> Result<(), String> {
+        workers_fit(workers, self.batch_size)?;
+        self.workers = workers;
+        Ok(())
+    }
+
     /// Checks the ranges; `Err((key, message))`.
     fn validate(&self) -> Result<(), (String, String)> {
         let err = |k: &str, m: String| Err((k.to_owned(), m));
@@ -448,15 +459,7 @@ impl TrainConfig {
         if self.batch_size == 0 {
             return err("batch_size", "must be at least 1".into());
         }
-        if !(1..=self.batch_size).contains(&self.workers) {
-            return err(
-                "workers",
-                format!(
-                    "must be from 1 to batch_size ({}), got {}",
-                    self.batch_size, self.workers
-                ),
-            );
-        }
+        workers_fit(self.workers, self.batch_size).or_else(|m| err("workers", m))?;
         let backbone_lr = self.optimizer.backbone_lr;
         if !(backbone_lr.is_finite() && backbone_lr >= 0.0) {
             return err(
@@ -525,6 +528,17 @@ impl TrainConfig {
             };
         }
         serde_json::to_string_pretty(&v).unwrap_or_default()
+    }
+}
+
+/// Whether `workers` data-parallel shards fit batches of `batch_size`.
+fn workers_fit(workers: usize, batch_size: usize) -> Result<(), String> {
+    if (1..=batch_size).contains(&workers) {
+        Ok(())
+    } else {
+        Err(format!(
+            "must be from 1 to batch_size ({batch_size}), got {workers}"
+        ))
     }
 }
 
@@ -745,6 +759,18 @@ mod tests {
                 other => panic!("{text}: expected Invalid({key}), got {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn set_workers_checks_as_the_config_key_does() {
+        let mut cfg =
+            parse("steps = 1\nbatch_size = 2\n[model]\npreset = \"tiny\"\n").expect("config");
+        let e = cfg.set_workers(3).expect_err("more workers than samples");
+        assert!(e.contains("batch_size (2)"), "{e}");
+        assert!(cfg.set_workers(0).is_err());
+        assert_eq!(cfg.workers, 1, "unchanged by a refused override");
+        cfg.set_workers(2).expect("2 workers fit a batch of 2");
+        assert_eq!(cfg.workers, 2);
     }
 
     #[test]
