@@ -4,7 +4,7 @@
 # Installs the Python of the PyTorch reference (bench/stsu_torch.py) from PyPI into a virtual
 # environment: torch, numpy, safetensors, and scipy (linear_sum_assignment, for the training
 # benchmark's matcher). Prints the Python to use, e.g.
-#   BEVGRAPH_TORCH_PYTHON=$(bench/setup.sh --print) cargo test -p model --test torch_parity
+#   BEVGRAPH_TORCH_PYTHON=$(bench/setup.sh --print) cargo test -p model --test integration torch_parity::
 #
 # usage: bench/setup.sh [--venv DIR] [--print]
 #   --venv DIR   the environment (default .cache/venv-torch in the repository)

@@ -785,7 +785,7 @@ def angle_distance(a, b):
 
 
 class SetCriterion:
-    """crates/train's HungarianMatcher + SetCriterion (SPEC section 7), from the resolved
+    """crates/train's HungarianMatcher + SetCriterion (docs/model.md §2), from the resolved
     train.json: lanes matched on class probability and L1 over the control points, objects on
     class, centre, size and angle; cross-entropy with no-object weights, L1 terms over the
     number of GT lanes / objects of the batch, the angle loss, and the association BCE (with

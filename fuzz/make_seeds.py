@@ -12,7 +12,7 @@ bevgraph itself (no third-party data):
   with a NUL byte (the target creates the images its samples name).
 - scene_json: the small ground truth and predictions of tests/malformed/eval/.
 - av2_map: a two-lane map archive. (av2_feather has no committed seed: scripts/fuzz.sh reads
-  the real calibration files of ../shared/data in place.)
+  the real calibration files of testdata/av2-log in place.)
 - image: a PNG (tests/malformed/image/ok.png), a synthetic camera JPEG and a visibility mask
   from `bevgraph synth`.
 - checkpoint: `bevgraph train --steps 1` of a very small network (ResNet width 2, d_model 8):

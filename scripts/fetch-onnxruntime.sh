@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Fetches the ONNX Runtime shared library (CPU execution provider) out of the PyPI wheel
-# onnxruntime==1.32.0 (DESIGN.md: ONNX Runtime through `ort` with load-dynamic), checks the
-# wheel's sha256 and unpacks libonnxruntime.so.1.32.0 (needs only glibc and libstdc++) as
+# onnxruntime==1.32.0 (ARCHITECTURE.md, Design choices: ONNX Runtime through `ort` with
+# load-dynamic), checks the wheel's sha256 and unpacks libonnxruntime.so.1.32.0 (needs only
+# glibc and libstdc++) as
 #
 #   DIR/libonnxruntime.so.1.32.0   and the link   DIR/libonnxruntime.so
 #

@@ -58,11 +58,11 @@ features_of() {
     if [ "$1" = checkpoint ]; then echo "--features=checkpoint"; fi
 }
 
-# Extra seeds read in place (never copied): the real third-party test files, when present.
+# Extra seeds read in place (never copied): the real third-party test files (testdata/).
 extra_seeds_of() {
-    local shared=../../shared/data
+    local testdata=../testdata
     case "$1" in
-        av2_feather) [ -d "$shared/av2-log/calibration" ] && echo "$shared/av2-log/calibration" ;;
+        av2_feather) [ -d "$testdata/av2-log/calibration" ] && echo "$testdata/av2-log/calibration" ;;
     esac
     return 0
 }

@@ -7,7 +7,7 @@
 What it does
 ------------
 Reads a ground-truth and a prediction file in bevgraph's scene JSON Lines format (metres in
-the camera BEV frame, DESIGN.md "Formats"), pairs the samples by ``token`` (in the order of
+the camera BEV frame, docs/formats.md §1), pairs the samples by ``token`` (in the order of
 the GT file), builds for every sample exactly the inputs that the reference validation loop
 (``evaluate`` in the reference's ``train_tr.py``) hands to the reference metric code, and
 runs THE REFERENCE CODE ITSELF on them:

@@ -25,7 +25,7 @@ pub enum BenchCommand {
     #[command(after_help = BENCH_MODEL_EXAMPLES)]
     Model(BenchModelArgs),
     /// Inference: burn, ONNX Runtime and (optionally) PyTorch side by side, with FLOPs and
-    /// the fraction of the f32 peak (needs `--features ort`).
+    /// the fraction of the f32 peak (needs the `ort` feature, on by default).
     #[command(after_help = crate::bench_ort::EXAMPLES)]
     Ort(crate::bench_ort::BenchOrtArgs),
     /// Training throughput of a config's step (samples per second), side by side with the
@@ -118,6 +118,9 @@ pub struct BenchSynthArgs {
     /// Worker threads for the end-to-end run (0: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Write the results as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
 }
 
 /// Arguments of `bevgraph bench eval`.
@@ -317,5 +320,23 @@ fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
         n as f64 / secs
     );
     std::hint::black_box(bytes);
+    if let Some(out) = &a.json {
+        let report = serde_json::json!({
+            "size": [a.size.0, a.size.1],
+            "samples": n,
+            "seed": a.seed,
+            "one_thread_ms_per_sample": {
+                "world": ms(t[0]),
+                "ground_truth": ms(t[1]),
+                "render": ms(t[2]),
+                "jpeg": ms(t[3]),
+                "total": ms(t.iter().sum()),
+            },
+            "end_to_end": {"threads": threads, "seconds": secs, "samples_per_s": n as f64 / secs},
+        });
+        let mut text = serde_json::to_string_pretty(&report)?;
+        text.push('\n');
+        scene::write_bytes_atomic(out, text.as_bytes())?;
+    }
     Ok(())
 }

@@ -8,7 +8,7 @@ use clap::Args;
 
 pub const EXAMPLES: &str = "\
 Examples:
-  cargo build --release --features ort && scripts/fetch-onnxruntime.sh
+  cargo build --release && scripts/fetch-onnxruntime.sh
   target/release/bevgraph bench ort --preset small --preset large --threads 2
   target/release/bevgraph bench ort --preset small --torch-python .cache/venv-torch/bin/python \\
       --json bench-out/ort/small.json
@@ -81,7 +81,7 @@ pub struct BenchOrtArgs {
 #[cfg(not(feature = "ort"))]
 pub fn run(_a: &BenchOrtArgs) -> Result<()> {
     anyhow::bail!(
-        "this bevgraph is built without ONNX Runtime: build with `cargo build --release --features ort`"
+        "this bevgraph is built without ONNX Runtime (--no-default-features): build it with the default features"
     )
 }
 

@@ -21,8 +21,8 @@ Examples:
 
 Writes into --out: data-seed<S>-n<N>/ (the synthetic validation set; reused when it is
 already there, since the same seed gives the same bytes), pred.jsonl, metrics-stsu-v1.json,
-metrics-openlane-v2.json, and index.html with its pictures in img/ (open it in a browser;
-it needs no network). The samples are synthesised with seed --seed (default 1001, not the
+metrics-openlane-v2.json, timings.json (the seconds of each step), and index.html with its
+pictures in img/ (open it in a browser; it needs no network). The samples are synthesised with seed --seed (default 1001, not the
 training data's seed 7), so the model has never seen them.";
 
 /// The demo's data seed: not the training set's (7).
@@ -418,11 +418,28 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     };
     let files = crate::report::write(&a.out, &inputs)?;
     let t_report = t0.elapsed().as_secs_f64();
+    let t_total = t_all.elapsed().as_secs_f64();
+    // The timings, machine-readable (docs/bench/demo/ keeps the README's copy).
+    let timings = serde_json::json!({
+        "samples": gt.len(),
+        "seed": a.seed,
+        "dataset_reused": reused,
+        "seconds": {
+            "total": t_total,
+            "synth": t_synth,
+            "predict": t_predict,
+            "eval": t_eval,
+            "report": t_report,
+        },
+    });
+    let mut text = serde_json::to_string_pretty(&timings)?;
+    text.push('\n');
+    scene::write_bytes_atomic(&a.out.join("timings.json"), text.as_bytes())?;
 
     crate::outln!(
         "\nbevgraph demo: {} samples in {:.1} s (synth {t_synth:.1} s{}, predict {t_predict:.1} s, eval {t_eval:.1} s, report {t_report:.1} s)",
         gt.len(),
-        t_all.elapsed().as_secs_f64(),
+        t_total,
         if reused { ", reused" } else { "" }
     );
     crate::outln!("headline (values in %, as in the report):");

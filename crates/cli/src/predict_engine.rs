@@ -13,7 +13,7 @@ use model::{Stsu, StsuConfig, StsuInput, StsuOutput};
 #[derive(Debug, Args)]
 pub struct EngineArgs {
     /// The inference engine: burn, or ONNX Runtime (`ort`: needs bevgraph built with
-    /// `--features ort` and libonnxruntime, see scripts/fetch-onnxruntime.sh).
+    /// the `ort` feature, on by default, and libonnxruntime, see scripts/fetch-onnxruntime.sh).
     #[arg(long, default_value = "burn", value_parser = ["burn", "ort"])]
     pub engine: String,
     /// With --engine ort: the model file of `bevgraph export` for this checkpoint (default:
@@ -70,7 +70,7 @@ impl Engine {
 #[cfg(not(feature = "ort"))]
 fn ort_engine(_args: &EngineArgs, _net: Stsu, _cfg: &StsuConfig) -> Result<Engine> {
     anyhow::bail!(
-        "--engine ort: this bevgraph is built without ONNX Runtime; build it with `cargo build --release --features ort`"
+        "--engine ort: this bevgraph is built without ONNX Runtime (--no-default-features); build it with the default features"
     )
 }
 

@@ -1,5 +1,5 @@
 //! `bevgraph synth`: the synthetic dataset — procedural road worlds, rendered from a front
-//! camera, with ground truth by SPEC §4, written in the one dataset format.
+//! camera, with ground truth by docs/protocol.md §4, written in the one dataset format.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -1,28 +1,18 @@
 //! `bevgraph prepare av2` on a temporary Argoverse 2 log: the real files of
-//! `../shared/data/av2-log` (linked, read in place) plus small JPEGs named by real pose
+//! `testdata/av2-log` (linked, read in place) plus small JPEGs named by real pose
 //! timestamps (the test data has no images).
-
-mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{bevgraph, ok, s};
+use crate::common::{bevgraph, ok, s};
 use data::av2::EgoPoses;
 use data::dataset::{Dataset, Split};
 
 const LOG_ID: &str = "7fab2350-7eaf-3b7e-a39d-6937a4c1bede";
 
 fn real_log() -> PathBuf {
-    let p = PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/data/av2-log"
-    ));
-    assert!(
-        p.join("city_SE3_egovehicle.feather").is_file(),
-        "missing test data: {}",
-        p.display()
-    );
-    p
+    testkit::testdata("av2-log/city_SE3_egovehicle.feather");
+    testkit::testdata("av2-log")
 }
 
 /// `root/val/<log>/` with the real files linked and a JPEG (half the camera's size) per

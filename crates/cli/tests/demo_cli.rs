@@ -1,9 +1,7 @@
 //! `bevgraph demo` end to end with a tiny checkpoint: the files it writes, the headline it
 //! prints (the report's numbers), and its errors.
 
-mod common;
-
-use common::{bevgraph, s, tiny_demo};
+use crate::common::{bevgraph, s, tiny_demo};
 
 #[test]
 fn demo_writes_the_report_and_prints_its_numbers() {
@@ -16,10 +14,22 @@ fn demo_writes_the_report_and_prints_its_numbers() {
         "pred.jsonl",
         "metrics-stsu-v1.json",
         "metrics-openlane-v2.json",
+        "timings.json",
         "data-seed1001-n3/dataset.json",
     ] {
         assert!(out.join(f).is_file(), "{f} missing; stdout:\n{stdout}");
     }
+    let timings: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("timings.json")).expect("timings"))
+            .expect("timings JSON");
+    assert_eq!(timings["samples"], 3);
+    let secs = &timings["seconds"];
+    let part: f64 = ["synth", "predict", "eval", "report"]
+        .iter()
+        .map(|k| secs[k].as_f64().expect("seconds"))
+        .sum();
+    let total = secs["total"].as_f64().expect("total");
+    assert!(part > 0.0 && part <= total, "{timings}");
     assert!(
         stdout.contains(&format!("report: {}", out.join("index.html").display())),
         "{stdout}"

@@ -7,11 +7,9 @@
 //! numbers across `--threads` 1 and 3 (eval_cli.rs), a seeded training run on one thread
 //! (crates/train/tests/trainer.rs).
 
+use crate::common::{ok, predict_all_args, s, tiny_checkpoint, tree};
 use std::path::Path;
 use std::process::{Command, Output};
-mod common;
-
-use common::{ok, predict_all_args, s, tiny_checkpoint, tree};
 
 const GT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/eval/gt.jsonl");
 const PRED: &str = concat!(

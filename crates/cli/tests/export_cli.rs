@@ -2,11 +2,10 @@
 //! named inputs and outputs, the input size option, and errors that name the file. With
 //! the `ort` feature and libonnxruntime: `predict --engine ort` gives the burn engine's
 //! scenes; without them that test says SKIPPED (and fails when BEVGRAPH_REQUIRE_ORT=1).
+//! The `ort` feature is on by default.
 
+use crate::common::{bevgraph, ok, predict_all_args, s};
 use std::path::Path;
-mod common;
-
-use common::{bevgraph, ok, predict_all_args, s};
 
 use burn::prelude::*;
 use model::StsuConfig;
@@ -135,8 +134,10 @@ fn predict_with_onnx_runtime_gives_the_burn_scenes() {
         assert_eq!(run.status.code(), Some(1));
         let err = String::from_utf8_lossy(&run.stderr);
         assert!(err.contains("built without ONNX Runtime"), "{err}");
-        eprintln!(
-            "SKIPPED predict_with_onnx_runtime_gives_the_burn_scenes: the `ort` feature is off"
+        testkit::skip(
+            "predict_with_onnx_runtime_gives_the_burn_scenes",
+            testkit::Tool::Ort,
+            "the `ort` feature is off",
         );
         // Not needless with the `ort` feature: the block below follows.
         #[allow(clippy::needless_return)]
@@ -145,11 +146,11 @@ fn predict_with_onnx_runtime_gives_the_burn_scenes() {
     #[cfg(feature = "ort")]
     {
         if onnx::default_library_path().is_none() {
-            assert!(
-                std::env::var("BEVGRAPH_REQUIRE_ORT").map_or(true, |v| v != "1"),
-                "BEVGRAPH_REQUIRE_ORT=1 but no libonnxruntime"
+            testkit::skip(
+                "predict_with_onnx_runtime_gives_the_burn_scenes",
+                testkit::Tool::Ort,
+                "no libonnxruntime (run scripts/fetch-onnxruntime.sh)",
             );
-            eprintln!("SKIPPED predict_with_onnx_runtime_gives_the_burn_scenes: no libonnxruntime");
             return;
         }
         ok(run);

@@ -22,22 +22,16 @@
 //! By default each command is killed at least 20 times after it has started writing (more
 //! kills land before), on tiny inputs; `BEVGRAPH_HEAVY_TESTS=1` makes it 100.
 
-mod common;
-
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{ok, s, tiny_checkpoint_seeded, tree};
+use crate::common::{ok, s, tiny_checkpoint_seeded, tree};
 
 /// Kills per command.
 fn kills_wanted() -> usize {
-    if std::env::var("BEVGRAPH_HEAVY_TESTS").is_ok_and(|v| v == "1") {
-        100
-    } else {
-        20
-    }
+    if testkit::heavy() { 100 } else { 20 }
 }
 
 fn command(args: &[&str]) -> Command {

@@ -2,9 +2,7 @@
 //! refused by `bevgraph eval` with a message naming the file, the line and the field, while
 //! it is read; a scene at the cap (`scene::MAX_LANES`) is evaluated.
 
-mod common;
-
-use common::{bevgraph, ok, s};
+use crate::common::{bevgraph, ok, s};
 
 /// A prediction line with `n` centerlines (and no association: the edges' 0/1 matrix).
 fn prediction(token: &str, n: usize) -> String {

@@ -11,11 +11,9 @@
 //! image (`av2-log`), a copy, an edit (`replace`), a cut (`truncate`), a removal. Big
 //! inputs are made this way instead of being committed.
 
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-mod common;
-
-use serde_json::Value;
 
 const CORPUS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/malformed");
 
@@ -101,7 +99,7 @@ fn setup(step: &Value, case: &str, tmp: &Path) {
             if arg(step, "preset", case) != "tiny" {
                 panic!("case {case:?}: only tiny checkpoints are made (others are slow)");
             }
-            common::tiny_checkpoint(&dir);
+            crate::common::tiny_checkpoint(&dir);
         }
         "config" => {
             let cfg = model::StsuConfig::preset(arg(step, "preset", case))
@@ -168,17 +166,13 @@ fn setup(step: &Value, case: &str, tmp: &Path) {
     }
 }
 
-/// The Argoverse 2 log of the test data (`../shared/data/av2-log`, read in place) copied
+/// The Argoverse 2 log of the test data (`testdata/av2-log`) copied
 /// into `root/val/<log>/` (so that a case can edit or cut a copy), with one camera image at
 /// the pose in the middle of the log (the test data has none).
 fn av2_log(root: &Path, case: &str) {
     const LOG_ID: &str = "7fab2350-7eaf-3b7e-a39d-6937a4c1bede";
-    let src = Path::new(CORPUS).join("../../../shared/data/av2-log");
-    assert!(
-        src.join("city_SE3_egovehicle.feather").is_file(),
-        "case {case:?}: missing test data: {}",
-        src.display()
-    );
+    testkit::testdata("av2-log/city_SE3_egovehicle.feather");
+    let src = testkit::testdata("av2-log");
     let dir = root.join("val").join(LOG_ID);
     for sub in ["calibration", "map"] {
         std::fs::create_dir_all(dir.join(sub)).expect("mkdir");

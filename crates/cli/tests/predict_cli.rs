@@ -2,10 +2,8 @@
 //! prediction scenes out (scored by `bevgraph eval`), pictures, `--images` with `--camera`,
 //! and errors that name the file.
 
+use crate::common::{bevgraph, ok, predict_all_args, s, tiny_checkpoint};
 use std::path::Path;
-mod common;
-
-use common::{bevgraph, ok, predict_all_args, s, tiny_checkpoint};
 
 use burn::prelude::*;
 use model::StsuConfig;

@@ -1,9 +1,7 @@
 //! `bevgraph export-nuscenes` and `bevgraph prepare nuscenes` end to end: export, prepare,
 //! a finished run is not redone, a run with other options is refused, bad input is an error.
 
-mod common;
-
-use common::{bevgraph, ok, s};
+use crate::common::{bevgraph, ok, s};
 
 #[test]
 fn export_then_prepare_then_resume() {

@@ -2,14 +2,12 @@
 //! scripts/install-chromium.sh) opens a tiny demo's report from a file:// URL; every image
 //! must have loaded (naturalWidth > 0) and the tables must be there; a screenshot is taken
 //! (kept in $BEVGRAPH_SCREENSHOT_DIR when set, to be looked at). Skipped, saying so, when
-//! Chromium is missing; in CI (CI=true) it must run.
-
-mod common;
+//! Chromium is missing; with `BEVGRAPH_REQUIRE_CHROMIUM=1` (CI) it must run.
 
 use std::path::Path;
 use std::process::Command;
 
-use common::tiny_demo;
+use crate::common::tiny_demo;
 
 fn chromium() -> Option<&'static str> {
     ["chromium", "chromium-browser", "google-chrome"]
@@ -50,11 +48,10 @@ window.addEventListener('load', () => {
 #[test]
 fn the_report_loads_in_chromium() {
     let Some(browser) = chromium() else {
-        if std::env::var("CI").is_ok_and(|v| v == "true") {
-            panic!("CI=true but no chromium: run scripts/install-chromium.sh");
-        }
-        eprintln!(
-            "SKIPPED the_report_loads_in_chromium: no chromium (scripts/install-chromium.sh installs it)"
+        testkit::skip(
+            "the_report_loads_in_chromium",
+            testkit::Tool::Chromium,
+            "no chromium (scripts/install-chromium.sh installs it)",
         );
         return;
     };

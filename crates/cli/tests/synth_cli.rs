@@ -1,10 +1,8 @@
 //! `bevgraph synth` end to end on tiny datasets: the files it writes (with `--preview`),
 //! determinism across runs and thread counts, and refusing to overwrite a dataset.
 
+use crate::common::{ok, tree};
 use std::path::Path;
-mod common;
-
-use common::{ok, tree};
 use std::process::{Command, Output};
 
 /// Runs `bevgraph synth` into `out` (3 samples, seed 5, 200 x 112) with previews in

@@ -2,11 +2,9 @@
 //! it trains, logs, writes checkpoints that `bevgraph predict` loads, resumes at the right
 //! step, and rejects bad configs and used run directories with clear messages.
 
-mod common;
-
 use std::path::Path;
 
-use common::{bevgraph, ok, s};
+use crate::common::{bevgraph, ok, s};
 
 const TINY: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),

@@ -1,10 +1,8 @@
 //! `bevgraph viz` end to end: pictures of the example scenes, with a dataset's camera
 //! images, and errors that name the file.
 
+use crate::common::{bevgraph, ok};
 use std::path::Path;
-mod common;
-
-use common::{bevgraph, ok};
 
 const GT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/eval/gt.jsonl");
 const PRED: &str = concat!(

@@ -1,4 +1,4 @@
-//! The dataset directory (DESIGN.md, "Formats"): one format for every source.
+//! The dataset directory (docs/formats.md §2): one format for every source.
 //!
 //! ```text
 //! DIR/
@@ -374,7 +374,7 @@ pub enum Split {
     Train,
     /// Validation.
     Val,
-    /// Neither (SPEC §4.8).
+    /// Neither (docs/protocol.md §4.8).
     Unassigned,
 }
 

@@ -1,5 +1,5 @@
-//! Ground truth from a world, by SPEC §4 (the reference code's nuScenes pipeline, adapted to
-//! our synthetic map): lane graph, objects and the visibility mask of one camera view.
+//! Ground truth from a world, by docs/protocol.md §4 (the reference code's nuScenes pipeline,
+//! adapted to our synthetic map): lane graph, objects and the visibility mask of one camera view.
 //!
 //! # What we follow, and where we had to choose
 //!
@@ -34,9 +34,9 @@ use scene::{Centerline, ClassList, LaneGraph, Object, Scene};
 
 use crate::world::{CameraRig, LaneKind, World};
 
-/// Lanes with fewer visible cells than this are dropped (SPEC §4.3).
+/// Lanes with fewer visible cells than this are dropped (docs/protocol.md §4.3).
 pub const MIN_VISIBLE_CELLS: usize = 10;
-/// Map lanes are considered within this L1 distance (metres) of the camera (SPEC §4.3).
+/// Map lanes are considered within this L1 distance (metres) of the camera (docs/protocol.md §4.3).
 pub const NEAR_DISTANCE: f64 = 100.0;
 /// Lane points are resampled at most this far apart (metres), as nuScenes' map lanes.
 pub const LANE_RESOLUTION: f64 = 0.25;
@@ -270,7 +270,8 @@ pub(crate) fn occlude(mask: &mut Mask, roi: &Roi, occluders: &[[Point; 4]]) -> u
 }
 
 /// The ROI grid and FOV mask of one view, for finding the visible part of each map lane
-/// (SPEC §4.3). Every source (the synthetic world, nuScenes, Argoverse 2) goes through it.
+/// (docs/protocol.md §4.3). Every source (the synthetic world, nuScenes, Argoverse 2) goes
+/// through it.
 pub(crate) struct ViewGrid<'a> {
     roi: &'a Roi,
     fov: &'a Mask,
@@ -294,7 +295,7 @@ impl<'a> ViewGrid<'a> {
     }
 
     /// The GT centerline of one map lane from its points (BEV frame, metres, travel
-    /// order), by SPEC §4.3-4: its [visible](Self::visible) part, fitted with
+    /// order), by docs/protocol.md §4.3-4: its [visible](Self::visible) part, fitted with
     /// [`fit_centerline`]. `None` for a lane with fewer than [`MIN_VISIBLE_CELLS`] visible
     /// cells (counted in `stats.lanes_too_few_cells` when it has some) or whose fit fails
     /// (`stats.lanes_unfitted`); a kept lane's cell count goes to `stats.visible_cells`.
@@ -378,8 +379,8 @@ pub(crate) fn fit_centerline(
     })
 }
 
-/// The incidence of the kept lanes (SPEC §4.5): `successors[i]` lists the scene indices of
-/// the successors of kept lane `i`, `usize::MAX` for a successor that was not kept. Self
+/// The incidence of the kept lanes (docs/protocol.md §4.5): `successors[i]` lists the scene indices
+/// of the successors of kept lane `i`, `usize::MAX` for a successor that was not kept. Self
 /// links and repeats are dropped; edges come in order of `i`, then `j`.
 pub(crate) fn successor_edges<S, I>(successors: S) -> Vec<[usize; 2]>
 where
@@ -413,7 +414,7 @@ pub(crate) fn count_graph(edges: &[[usize; 2]], lanes: usize, stats: &mut GtStat
 }
 
 /// Whether an object with these footprint corners (BEV frame) is in view: a corner lies in
-/// the ROI and its cell ([`corner_cell`]) is in the FOV (SPEC §4.6).
+/// the ROI and its cell ([`corner_cell`]) is in the FOV (docs/protocol.md §4.6).
 pub(crate) fn object_in_view(roi: &Roi, fov: &Mask, corners: &[Point; 4]) -> bool {
     corners
         .iter()
@@ -434,7 +435,7 @@ pub(crate) fn object_from_corners(class: &str, corners: &[Point; 4]) -> Option<O
     })
 }
 
-/// Clears the cells of `mask` that a lidar does not see through (SPEC §4.7; Roddick and
+/// Clears the cells of `mask` that a lidar does not see through (docs/protocol.md §4.7; Roddick and
 /// Cipolla's PON labels, which the reference code uses): rays are bins of `x / z` of
 /// width `resolution / z_max` (the reference's rounding to the nearest bin); each ray
 /// reaches as far as its deepest return among `points` (camera frame, metres); a cell

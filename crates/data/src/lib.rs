@@ -1,6 +1,6 @@
 //! bevgraph data: every source of training and evaluation data, turned into ONE dataset
-//! format (DESIGN.md): the synthetic world and its renderer (the embedded default dataset),
-//! and, later, the nuScenes and Argoverse 2 loaders.
+//! format (docs/formats.md §2): the synthetic world and its renderer (the embedded default
+//! dataset), and the nuScenes and Argoverse 2 loaders.
 
 pub mod augment;
 pub mod av2;

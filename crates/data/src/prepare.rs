@@ -12,7 +12,7 @@
 //!
 //! ```text
 //! OUT/
-//!   dataset.json samples.jsonl images/ masks/    the dataset (DESIGN.md, "Formats")
+//!   dataset.json samples.jsonl images/ masks/    the dataset (docs/formats.md §2)
 //!   prepare-summary.json                          PrepareSummary, written last
 //!   .prepare/state.json                           what this run is: source, metadata,
 //!                                                 key count and hash, chunk size, options

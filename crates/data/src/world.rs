@@ -7,8 +7,8 @@
 //!   `z = 0`.
 //! - **Ego**: the car's position `(x, y)` on the ground and its heading (radians from +x
 //!   towards +y).
-//! - **Camera** (SPEC §1): `x` right, `y` down, `z` forward. The camera sits `height` metres
-//!   above the ground at the ego position, looks along the ego heading, tilted by `pitch`
+//! - **Camera** (docs/protocol.md §1): `x` right, `y` down, `z` forward. The camera sits `height`
+//!   metres above the ground at the ego position, looks along the ego heading, tilted by `pitch`
 //!   (positive: looking down) and rolled by `roll` (positive: clockwise as seen from behind).
 //!
 //! The generator ([`crate::worldgen`]) builds worlds, the renderer ([`crate::render`]) draws
@@ -230,8 +230,8 @@ impl CameraRig {
         ]
     }
 
-    /// A ground point of the world in the camera's BEV plane `(x, z)` (SPEC §1: the camera's
-    /// x–z plane; the camera height is ignored, as the reference code does for labels).
+    /// A ground point of the world in the camera's BEV plane `(x, z)` (docs/protocol.md §1: the
+    /// camera's x–z plane; the camera height is ignored, as the reference code does for labels).
     pub fn ground_to_bev(&self, p: Point) -> Point {
         let c = self.world_to_camera([p[0], p[1], 0.0]);
         [c[0], c[2]]

@@ -10,13 +10,7 @@ use data::av2::feather::Table;
 use data::av2::{Annotations, EgoPoses};
 
 fn real(name: &str) -> PathBuf {
-    let p = PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/data/av2-log"
-    ))
-    .join(name);
-    assert!(p.is_file(), "missing test data: {}", p.display());
-    p
+    testkit::testdata(&format!("av2-log/{name}"))
 }
 
 /// Writes `columns` as a feather file (LZ4-frame compressed, as Argoverse 2's).

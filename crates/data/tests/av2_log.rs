@@ -1,4 +1,4 @@
-//! Argoverse 2 on the real log in `../shared/data/av2-log` (read in place; see its
+//! Argoverse 2 on the real log in `testdata/av2-log` (read in place; see its
 //! README): the files parse with the right row counts, the lane graph in view of a real
 //! pose follows the map, a temporary log directory with small JPEGs named by real pose
 //! timestamps goes through `prepare`, and bad files give clear errors.
@@ -17,16 +17,8 @@ use nalgebra::Point3;
 const LOG_ID: &str = "7fab2350-7eaf-3b7e-a39d-6937a4c1bede";
 
 fn log_dir() -> PathBuf {
-    let p = PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/data/av2-log"
-    ));
-    assert!(
-        p.join("city_SE3_egovehicle.feather").is_file(),
-        "missing test data: {}",
-        p.display()
-    );
-    p
+    testkit::testdata("av2-log/city_SE3_egovehicle.feather");
+    testkit::testdata("av2-log")
 }
 
 fn read_log() -> Av2Log {
@@ -112,11 +104,7 @@ fn the_lane_graph_in_view_follows_the_map() {
     let mut checked_points = 0;
     let mut off = Vec::new();
     // Every 50th pose of the log (every pose with BEVGRAPH_HEAVY_TESTS=1).
-    let step = if std::env::var_os("BEVGRAPH_HEAVY_TESTS").is_some() {
-        1
-    } else {
-        50
-    };
+    let step = if testkit::heavy() { 1 } else { 50 };
     for &ts in log.poses.timestamps.iter().step_by(step) {
         let gt = match log.ground_truth(ts, &options) {
             Ok(gt) => gt,

@@ -4,7 +4,8 @@
 //!    on ground (the depth buffer) and, in the world, on asphalt between the lane's painted
 //!    boundary lines; the fitted GT curve follows the map lane;
 //! 2. determinism: same seed, same world, GT and bytes; different seeds differ;
-//! 3. the GT invariants of SPEC §4, recomputed independently of `groundtruth.rs`;
+//! 3. the GT invariants of `docs/protocol.md` §4, recomputed independently of
+//!    `groundtruth.rs`;
 //! 4. a dataset round trip through `DatasetWriter` / `Dataset::open`, and its errors.
 //!
 //! Images are small (320 x 180) so that the suite stays fast in the dev profile. Set
@@ -29,9 +30,7 @@ const SEED: u64 = 7;
 const WIDTH: u32 = 320;
 const HEIGHT: u32 = 180;
 
-fn heavy() -> bool {
-    std::env::var("BEVGRAPH_HEAVY_TESTS").is_ok_and(|v| v == "1")
-}
+use testkit::heavy;
 
 /// Sample indices: `light` of them normally, `heavy` with `BEVGRAPH_HEAVY_TESTS=1`.
 fn indices(light: u64, heavy_n: u64) -> std::ops::Range<u64> {
@@ -700,8 +699,8 @@ fn the_same_seed_gives_the_same_world_gt_and_bytes() {
 // ---------------------------------------------------------------------------------------
 // 3. GT invariants, recomputed here.
 
-/// The lane's points as SPEC §4 discretises them (each polyline segment cut into equal
-/// steps of at most 0.25 m, its vertices kept).
+/// The lane's points as `docs/protocol.md` §4 discretises them (each polyline segment cut
+/// into equal steps of at most 0.25 m, its vertices kept).
 fn discretise(poly: &[Point], step: f64) -> Vec<Point> {
     let mut out = Vec::new();
     let Some(&first) = poly.first() else {
@@ -735,8 +734,8 @@ fn visible_cells(lane: &[Point], rig: &CameraRig, roi: &Roi, fov: &Mask) -> usiz
     cells.len()
 }
 
-/// Whether a BEV corner is "in ROI ∩ FOV" by SPEC §4.6 (the reference's cell of a corner:
-/// `(floor(v * rows), floor(u * cols))`, clipped to the grid).
+/// Whether a BEV corner is "in ROI ∩ FOV" by `docs/protocol.md` §4.6 (the reference's cell
+/// of a corner: `(floor(v * rows), floor(u * cols))`, clipped to the grid).
 fn corner_in_view(roi: &Roi, fov: &Mask, c: Point) -> bool {
     if !roi.contains(c) {
         return false;
@@ -855,9 +854,10 @@ fn ground_truth_invariants_hold_over_many_seeds() {
                 b.corners().iter().any(|&c| corner_in_view(&roi, &fov, c)),
                 "{at}: object {k} has no corner in ROI ∩ FOV"
             );
-            // The BEV frame is the camera's x-z plane (SPEC §1), not the ground: with the
-            // pitch and roll (at most 1.5 and 1 degree) the ground maps onto it by a
-            // slightly non-rigid affine map (lengths scaled by up to 1 - cos 1.5° = 3.4e-4).
+            // The BEV frame is the camera's x-z plane (`docs/protocol.md` §1), not the
+            // ground: with the pitch and roll (at most 1.5 and 1 degree) the ground maps onto
+            // it by a slightly non-rigid affine map (lengths scaled by up to 1 - cos 1.5° =
+            // 3.4e-4).
             let c = rig.ground_to_bev(w.center);
             assert!(
                 (o.center[0] - c[0]).hypot(o.center[1] - c[1]) < 1e-6,

@@ -2,16 +2,14 @@
 //! a record pointing to a missing token, an old map, a lane without arcline path, a corrupt
 //! image, a corrupt lidar sweep. Also: a present lidar sweep makes the occlusion mask.
 
-mod nuscenes_common;
-
 use std::path::Path;
 
+use crate::nuscenes_common::*;
 use data::nuscenes::source::SKIP_LIDAR_CORRUPT;
 use data::nuscenes::{NuScenesOptions, NuScenesSource};
 use data::prepare::{
     PrepareOptions, PrepareSource, SKIP_IMAGE_CORRUPT, SampleOutcome, run_prepare,
 };
-use nuscenes_common::*;
 use serde_json::Value;
 
 fn open(root: &Path) -> Result<NuScenesSource, String> {

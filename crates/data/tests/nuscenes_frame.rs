@@ -1,18 +1,16 @@
-//! The real nuScenes key frame (`../shared/data/nuscenes-frame`, read in place) through our
+//! The real nuScenes key frame (`testdata/nuscenes-frame`, read in place) through our
 //! readers and ground truth: the 3D boxes projected with our pose chain land on the frame's
 //! own 2D boxes, the BEV boxes of the visible objects are where the frame's independent
 //! lidar → camera matrix puts them, and lanes of a map along the view come out as the
 //! geometry says.
 
-mod nuscenes_common;
-
+use crate::nuscenes_common::*;
 use data::dataset::{Dataset, Split};
 use data::nuscenes::gt::{bottom_corners, isometry};
 use data::nuscenes::{NuScenes, NuScenesOptions, NuScenesSource};
 use data::prepare::{PrepareOptions, PrepareSource, SampleOutcome, run_prepare};
 use geom::{BevBox, Pinhole, Point, Roi};
 use nalgebra::{Isometry3, Point3, Vector3};
-use nuscenes_common::*;
 use scene::ClassList;
 
 /// Camera -> global of the frame's CAM_FRONT as our readers build it from the tables.

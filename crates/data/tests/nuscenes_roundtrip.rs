@@ -222,20 +222,17 @@ fn prepare_runs_on_the_export() {
     assert!(s.lanes > 0 && s.edges > 0);
 }
 
-/// The official nuscenes-devkit loads the export (skipped with a message unless
-/// `BEVGRAPH_PYTHON` names a Python with the `nuscenes` package; in CI it must run).
+/// The official nuscenes-devkit loads the export (SKIPPED unless `BEVGRAPH_PYTHON` names a
+/// Python with the `nuscenes` package; a failure with `BEVGRAPH_REQUIRE_DEVKIT=1`, as in CI).
 #[test]
 fn the_devkit_loads_the_export() {
-    let python = match std::env::var_os("BEVGRAPH_PYTHON") {
-        Some(p) => PathBuf::from(p),
-        None => {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "CI is set but BEVGRAPH_PYTHON is not: .ci/run installs nuscenes-devkit and sets it"
-            );
-            eprintln!("skipped: BEVGRAPH_PYTHON is not set (a Python with nuscenes-devkit)");
-            return;
-        }
+    let Some(python) = testkit::Tool::python_from("BEVGRAPH_PYTHON") else {
+        testkit::skip(
+            "the_devkit_loads_the_export",
+            testkit::Tool::Devkit,
+            "BEVGRAPH_PYTHON is not set (a Python with nuscenes-devkit 1.2.0)",
+        );
+        return;
     };
     let tmp = tempfile::tempdir().expect("tempdir");
     let root = tmp.path().join("nusc");

@@ -5,25 +5,19 @@
 //! and a connector for every turn at every junction, with connectivity; the sample gets a
 //! lidar sweep of real size, so that the occlusion mask is part of the time.
 //!
-//! Heavy (it writes and parses a map of tens of megabytes): runs with
-//! `BEVGRAPH_HEAVY_TESTS=1`. The time is printed; the 20 ms bound is asserted in optimised
-//! builds (`cargo test --release`), where it is meaningful.
-
-mod nuscenes_common;
+//! Heavy (it writes and parses a map of tens of megabytes): ignored by default,
+//! `scripts/heavy-tests.sh` runs it. The time is printed; the 20 ms bound is asserted in
+//! optimised builds (`cargo test --release`), where it is meaningful.
 
 use std::time::Instant;
 
+use crate::nuscenes_common::*;
 use data::nuscenes::export::{ExportOptions, export_synthetic};
 use data::nuscenes::map::{ArclinePath, Connectivity, Lane, LaneConnector, MapExpansion};
 use data::nuscenes::{NuScenesOptions, NuScenesSource};
 use data::prepare::{PrepareSource, SampleOutcome};
 use data::render::RenderConfig;
 use data::worldgen::WorldConfig;
-use nuscenes_common::*;
-
-fn heavy() -> bool {
-    std::env::var("BEVGRAPH_HEAVY_TESTS").is_ok_and(|v| v == "1")
-}
 
 fn straight(from: [f64; 2], to: [f64; 2]) -> ArclinePath {
     let yaw = (to[1] - from[1]).atan2(to[0] - from[0]);
@@ -138,11 +132,8 @@ fn city(centre: [f64; 2]) -> MapExpansion {
 }
 
 #[test]
+#[ignore = "heavy (a real-size map): scripts/heavy-tests.sh runs it"]
 fn one_sample_with_a_real_size_map_is_fast() {
-    if !heavy() {
-        eprintln!("skipped: set BEVGRAPH_HEAVY_TESTS=1");
-        return;
-    }
     let root = build_root(&frame_dir().join("CAM_FRONT.jpg"));
     let f = frame();
     let p = poses(&f);
@@ -203,11 +194,8 @@ fn one_sample_with_a_real_size_map_is_fast() {
 }
 
 #[test]
+#[ignore = "heavy (a real-size map): scripts/heavy-tests.sh runs it"]
 fn exported_synthetic_samples_with_a_real_size_map_are_fast() {
-    if !heavy() {
-        eprintln!("skipped: set BEVGRAPH_HEAVY_TESTS=1");
-        return;
-    }
     // The exporter's synthetic worlds in the nuScenes format, with map-only worlds added
     // until each location's map has 1,000+ lanes and connectors.
     let dir = tempfile::tempdir().expect("tmp");

@@ -1,5 +1,5 @@
-//! Lane-graph metrics of protocol `stsu` (SPEC §5): point precision / recall per threshold,
-//! the detection ratio and connectivity, accumulated over the dataset and divided once.
+//! Lane-graph metrics of protocol `stsu` (docs/protocol.md §5): point precision / recall per
+//! threshold, the detection ratio and connectivity, accumulated over the dataset and divided once.
 //!
 //! Everything here works in normalised BEV units (`u = (x + 25) / 50`, `v = (50 - z) / 49`),
 //! as the reference code does; the conversion from metres happens in [`crate::input`].
@@ -74,7 +74,7 @@ pub fn match_estimates(sample: &LaneSample, matching: Matching) -> Vec<usize> {
         .collect()
 }
 
-/// `D[i, k]` of SPEC §5 between two control polygons of equal length.
+/// `D[i, k]` of docs/protocol.md §5 between two control polygons of equal length.
 pub fn curve_distance(a: &[Point], b: &[Point], matching: Matching) -> f64 {
     let n = a.len();
     match matching {
@@ -102,7 +102,7 @@ pub fn curve_distance(a: &[Point], b: &[Point], matching: Matching) -> f64 {
     }
 }
 
-/// Raw connectivity counts, with the TPs broken down by kind (SPEC §5).
+/// Raw connectivity counts, with the TPs broken down by kind (docs/protocol.md §5).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct ConnectivityCounts {
     /// True positives as the reference code counts them.

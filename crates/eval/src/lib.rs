@@ -1,7 +1,7 @@
 //! Evaluation of BEV lane graphs and objects by the paper's protocol.
 //!
 //! Protocol `stsu-v1` reproduces the metrics of the STSU reference code (Can et al., ICCV
-//! 2021) to the digit, quirks included (SPEC §5): point precision / recall of matched
+//! 2021) to the digit, quirks included (docs/protocol.md §5): point precision / recall of matched
 //! centerlines at ten distance thresholds (M-Pre, M-Rec, M-F), the detection ratio,
 //! connectivity precision / recall / IoU / F, per-class object IoU on the BEV grid and
 //! instance precision / recall. Protocol `openlane-v2` computes the OpenLane-V2 lane metrics

@@ -1,5 +1,5 @@
-//! Object metrics of protocol `stsu` (SPEC §5): per-class IoU on the BEV grid over visible
-//! cells (summed over the dataset), and instance precision / recall with Hungarian matching
+//! Object metrics of protocol `stsu` (docs/protocol.md §5): per-class IoU on the BEV grid over
+//! visible cells (summed over the dataset), and instance precision / recall with Hungarian matching
 //! on mask IoU.
 //!
 //! Boxes are rasterised as the reference code does: corners in normalised units times

@@ -3,7 +3,7 @@
 //!
 //! The per-sample numbers use exactly the dataset-level code (one call of
 //! [`evaluate`](crate::evaluate) per sample); they are not averaged into the dataset's
-//! numbers, which divide the pooled counts once (SPEC §5).
+//! numbers, which divide the pooled counts once (docs/protocol.md §5).
 //!
 //! ```
 //! use eval::per_sample::evaluate_per_sample;

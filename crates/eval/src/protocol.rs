@@ -75,7 +75,7 @@ pub struct Protocol {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Family {
-    /// The STSU reference metrics (SPEC §5).
+    /// The STSU reference metrics (docs/protocol.md §5).
     Stsu,
     /// The OpenLane-V2 lane metrics DET_l and TOP_ll.
     Openlane,

@@ -1,8 +1,8 @@
 //! Bezier curves in the plane: evaluation, sampling, splitting and least-squares fitting.
 //!
 //! A curve of degree `n` has `n + 1` control points `P_0..P_n` and
-//! `B(t) = sum_k C(n, k) (1 - t)^(n - k) t^k P_k` for `t` in `[0, 1]` (SPEC §2). `P_0` is the
-//! start and `P_n` the end of a lane (traffic flows from `P_0` to `P_n`).
+//! `B(t) = sum_k C(n, k) (1 - t)^(n - k) t^k P_k` for `t` in `[0, 1]` (docs/protocol.md §2). `P_0`
+//! is the start and `P_n` the end of a lane (traffic flows from `P_0` to `P_n`).
 //!
 //! # Bit compatibility with the reference code
 //!
@@ -246,8 +246,8 @@ impl Bezier {
 
     /// Least-squares fit of `n_control` control points to `points`:
     /// `min_P |Gamma P - Y|` with `Gamma_ij = C(n, j) (1 - t_i)^(n - j) t_i^j`, `n = n_control - 1`
-    /// and `t_i` from `param` (SPEC §2). Points that lie on a curve of that degree (at the
-    /// parameters `param` assigns) give back its control points up to rounding.
+    /// and `t_i` from `param` (docs/protocol.md §2). Points that lie on a curve of that degree (at
+    /// the parameters `param` assigns) give back its control points up to rounding.
     ///
     /// [`Parametrisation::UniformIndex`] reproduces the reference code's `fit_bezier`
     /// (`np.linalg.lstsq`) to rounding: we solve by Householder QR of `Gamma`. On 2000

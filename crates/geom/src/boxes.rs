@@ -1,4 +1,4 @@
-//! Objects on the ground plane as 5-parameter boxes (SPEC §3).
+//! Objects on the ground plane as 5-parameter boxes (docs/protocol.md §3).
 //!
 //! A [`BevBox`] is a centre, a length (the long side), a width (the short side) and a yaw in
 //! `[0, pi)`: the direction of the long side measured from +x towards +z. A box and the

@@ -36,7 +36,7 @@ impl Pinhole {
     }
 
     /// Whether the ground point `(x, z)` lies in the horizontal field of view:
-    /// `z > 0` and `x / z * fx + cx` in `[0, width)` (SPEC §4.3; the reference code's
+    /// `z > 0` and `x / z * fx + cx` in `[0, width)` (docs/protocol.md §4.3; the reference code's
     /// `get_visible_mask`, same floating-point operations).
     pub fn in_horizontal_fov(&self, x: f64, z: f64) -> bool {
         let in_front = z > 0.0;

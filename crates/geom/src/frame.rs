@@ -1,5 +1,5 @@
 //! The bird's-eye-view region of interest and the ONE place that converts between metres,
-//! normalised coordinates and grid cells / pixels (SPEC §1).
+//! normalised coordinates and grid cells / pixels (docs/protocol.md §1).
 //!
 //! Three frames:
 //!

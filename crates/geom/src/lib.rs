@@ -7,7 +7,7 @@
 //!   numpy, de Casteljau splitting, least-squares fitting) and [`BezierSampler`], the
 //!   precomputed-weights hot path of the evaluation.
 //! - [`frame`]: the bird's-eye-view region of interest [`Roi`] and the one conversion between
-//!   metres `(x, z)`, normalised `(u, v)` and grid cells / pixels (SPEC §1).
+//!   metres `(x, z)`, normalised `(u, v)` and grid cells / pixels (docs/protocol.md §1).
 //! - [`camera`]: the pinhole camera [`Pinhole`] and flat-world geometry.
 //! - [`boxes`]: objects on the ground as 5-parameter boxes [`BevBox`] and their corners.
 //! - [`polygon`]: convex polygon area, clipping and IoU (rotated-box IoU).

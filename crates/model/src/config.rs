@@ -79,7 +79,7 @@ impl std::error::Error for ConfigError {}
 /// transformer), [`StsuConfig::large`] (4 / 4, the paper's final model). The paper's
 /// backbone is DeepLab v3+ on Xception-65 pretrained on Cityscapes, which we do not have:
 /// `small` and `large` use MobileNetV2 (width 1.0, output stride 16), whose ImageNet
-/// weights ship in a PyPI wheel (DESIGN.md); any other [`BackboneConfig`] can be set.
+/// weights ship in a PyPI wheel (docs/model.md §5); any other [`BackboneConfig`] can be set.
 /// Saved next to a checkpoint as JSON (burn's `Config::save`), it rebuilds exactly the
 /// trained model.
 #[derive(Config, Debug)]

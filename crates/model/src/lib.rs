@@ -1,4 +1,4 @@
-//! The STSU network (Can et al., ICCV 2021; SPEC §6) in burn: one front-camera image to
+//! The STSU network (Can et al., ICCV 2021; docs/model.md §1) in burn: one front-camera image to
 //! a BEV lane graph and objects.
 //!
 //! ```text

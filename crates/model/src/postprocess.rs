@@ -16,28 +16,28 @@ pub const MIN_BOX_SIDE: f64 = 1e-3;
 /// Thresholds and the BEV region of [`PostProcess`].
 ///
 /// The scenes keep every lane above a LOW emit threshold, with its score, rather than only
-/// those above the SPEC §5 score threshold: the evaluation applies its own (versioned)
-/// thresholds to the scores and the association matrix, and a PR curve needs the low
-/// scores too. `lane_score_threshold` and `association_threshold` decide only the `edges`
+/// those above the docs/protocol.md §5 score threshold: the evaluation applies its own
+/// (versioned) thresholds to the scores and the association matrix, and a PR curve needs the
+/// low scores too. `lane_score_threshold` and `association_threshold` decide only the `edges`
 /// list (for pictures).
 #[derive(Config, Debug)]
 pub struct PostProcessConfig {
     /// A lane is emitted when its existence probability is `>` this.
     #[config(default = 0.05)]
     pub lane_emit_threshold: f64,
-    /// Lanes scoring `>` this take part in `edges` (SPEC §5: 0.3).
+    /// Lanes scoring `>` this take part in `edges` (docs/protocol.md §5: 0.3).
     #[config(default = 0.3)]
     pub lane_score_threshold: f64,
-    /// An edge `[i, j]` is listed when the association probability is `>` this (SPEC §5:
-    /// 0.4) and both lanes pass `lane_score_threshold`.
+    /// An edge `[i, j]` is listed when the association probability is `>` this (docs/protocol.md
+    /// §5: 0.4) and both lanes pass `lane_score_threshold`.
     #[config(default = 0.4)]
     pub association_threshold: f64,
     /// An object is emitted when its class score is `>=` this (the evaluation then applies
-    /// SPEC §5's 0.3).
+    /// docs/protocol.md §5's 0.3).
     #[config(default = 0.05)]
     pub object_emit_threshold: f64,
     /// The BEV region `[x_min, x_max, z_min, z_max]` in metres that normalised coordinates
-    /// refer to (SPEC §1: `[-25, 25, 1, 50]`).
+    /// refer to (docs/protocol.md §1: `[-25, 25, 1, 50]`).
     #[config(default = "[-25.0, 25.0, 1.0, 50.0]")]
     pub roi: [f64; 4],
     /// The grid resolution of the region (metres per cell; only checked, not used).

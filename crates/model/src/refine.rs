@@ -1,4 +1,4 @@
-//! The refinement net (SPEC §6, the paper's §3.3 "Refinement net"): the object branch's
+//! The refinement net (docs/model.md §1, the paper's §3.3 "Refinement net"): the object branch's
 //! instance estimates turned into a semantic BEV map of `C + 1` classes (the last one the
 //! background), trained separately with no gradient into the main network.
 //!
@@ -12,8 +12,8 @@
 //! # The three pieces
 //!
 //! - **Box renderer** ([`render_boxes`], [`render_objects`]): every estimated box (the five
-//!   [`BoxParams`]) is rasterised on the label grid of SPEC §1 with the evaluation's own
-//!   rule ([`box_cells`]: metric corners, [`Roi::metres_to_pixel`],
+//!   [`BoxParams`]) is rasterised on the label grid of docs/protocol.md §1 with the evaluation's
+//!   own rule ([`box_cells`]: metric corners, [`Roi::metres_to_pixel`],
 //!   [`geom::rasterise_convex`], sides at least [`MIN_BOX_SIDE`] as in post-processing), and
 //!   every covered cell gets the box's `C + 1` class probabilities (softmax of the class
 //!   logits). The maps of all boxes are summed and clipped to `[0, 1]`. **The no-object
@@ -53,7 +53,7 @@
 //! - Image pixels: integer coordinates are pixel centres (as [`Pinhole`] and the synthetic
 //!   renderer). A feature map of stride `s` has cell `a` centred on image pixel
 //!   `s a + (s - 1) / 2`.
-//! - `grid_sample_2d` in burn 0.22.1 (checked in its source and in `notes/burn-0.22.md`):
+//! - `grid_sample_2d` in burn 0.22.1 (checked in its source, burn 0.22's API):
 //!   `grid[..., 0]` is x (width), `grid[..., 1]` y (height), `(-1, -1)` the top-left;
 //!   [`GridSampleOptions::default`] is bilinear, zero padding and **`align_corners =
 //!   false`** (PyTorch's default): -1 and +1 are the outer edges of the border pixels, so

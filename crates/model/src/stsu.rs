@@ -1,5 +1,5 @@
 //! The STSU network: backbone, DeepLab head, positional encoding, transformer and the lane
-//! and object branches (SPEC §6).
+//! and object branches (docs/model.md §1).
 
 use std::fmt;
 use std::time::{Duration, Instant};

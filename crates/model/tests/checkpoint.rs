@@ -1,7 +1,5 @@
 //! Checkpoints: save -> load round trip, mismatch and missing-file errors.
 
-mod common;
-
 use burn::prelude::*;
 use model::backbone::{BackboneConfig, BlockKind, MobileNetV2Config, ResNetConfig};
 use model::checkpoint::{self, CONFIG_FILE, CheckpointError, WEIGHTS_FILE};
@@ -38,7 +36,7 @@ fn save_then_load_gives_bit_identical_outputs() {
         burn::config::config_to_json(&loaded_cfg),
         burn::config::config_to_json(&cfg)
     );
-    let input = common::input(&cfg, &[false, true], &dev, 3);
+    let input = crate::common::input(&cfg, &[false, true], &dev, 3);
     let a = flat(&net.forward(input.clone()));
     let b = flat(&loaded.forward(input));
     assert_eq!(a, b, "outputs differ after save -> load");
@@ -48,7 +46,7 @@ fn save_then_load_gives_bit_identical_outputs() {
     let other = cfg.init(&dev);
     checkpoint::save(&ckpt, &other, &cfg).expect("overwrite");
     let (reloaded, _) = checkpoint::load(&ckpt, &dev).expect("reload");
-    let input = common::input(&cfg, &[false], &dev, 4);
+    let input = crate::common::input(&cfg, &[false], &dev, 4);
     assert_eq!(
         flat(&other.forward(input.clone())),
         flat(&reloaded.forward(input))

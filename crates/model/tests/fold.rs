@@ -1,8 +1,6 @@
 //! `Stsu::fold_batch_norm`: the folded network computes the unfolded one's outputs (within
 //! 1e-4) for every backbone family, with batch-norm statistics far from the identity.
 
-mod common;
-
 use burn::module::{Module, ModuleMapper, Param};
 use burn::prelude::*;
 use burn::tensor::Distribution;
@@ -74,7 +72,7 @@ fn check(cfg: &StsuConfig, what: &str) {
         "{what}: {} batch-norm tensors",
         mapper.replaced
     );
-    let input = common::input(cfg, &[false, true], &dev, 32);
+    let input = crate::common::input(cfg, &[false, true], &dev, 32);
     let plain = net.forward(input.clone());
     let folded = net.clone().fold_batch_norm();
     match &folded.backbone {
@@ -89,7 +87,7 @@ fn check(cfg: &StsuConfig, what: &str) {
     let fast = folded.forward(input.clone());
     for ((name, a), (_, b)) in outputs(&plain).into_iter().zip(outputs(&fast)) {
         let scale = a.clone().abs().max().into_scalar::<f32>();
-        let diff = common::max_diff(a, b);
+        let diff = crate::common::max_diff(a, b);
         assert!(diff < 1e-4, "{what} {name}: {diff} (values up to {scale})");
     }
     // Folding twice is folding once. The same input tensor: a new one drawn from the
@@ -97,7 +95,7 @@ fn check(cfg: &StsuConfig, what: &str) {
     let twice = folded.clone().fold_batch_norm();
     let again = twice.forward(input);
     assert_eq!(
-        common::max_diff(again.objects.boxes, fast.objects.boxes),
+        crate::common::max_diff(again.objects.boxes, fast.objects.boxes),
         0.0,
         "{what}"
     );

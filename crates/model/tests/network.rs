@@ -1,9 +1,7 @@
 //! The network end to end on the tiny preset: shapes, batch consistency, traffic side.
 
-mod common;
-
+use crate::common::{input, max_diff};
 use burn::prelude::*;
-use common::{input, max_diff};
 use model::backbone::{BackboneConfig, MobileNetV2Config, ResNetConfig};
 use model::{StsuConfig, StsuOutput};
 

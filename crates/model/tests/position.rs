@@ -1,7 +1,5 @@
 //! The positional encodings against the flat-world geometry of `geom`.
 
-mod common;
-
 use std::f64::consts::PI;
 
 use burn::prelude::*;
@@ -12,7 +10,7 @@ const IMAGE: [usize; 2] = [448, 800];
 
 /// The nuScenes-like camera at the 800 x 448 input resolution.
 fn camera() -> geom::Pinhole {
-    let c = common::camera(false).camera;
+    let c = crate::common::camera(false).camera;
     c.scaled(800.0 / 1600.0, 448.0 / 900.0)
 }
 

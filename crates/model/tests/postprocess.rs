@@ -1,7 +1,5 @@
 //! Post-processing: valid scenes, thresholds, the association matrix, unit conversions.
 
-mod common;
-
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, softmax};
 use model::{LaneOutput, ObjectOutput, PostProcessConfig, StsuConfig, StsuOutput};
@@ -29,7 +27,7 @@ fn network_output_gives_valid_scenes_within_thresholds() {
     dev.seed(21);
     let cfg = StsuConfig::tiny();
     let net = cfg.init(&dev);
-    let out = net.forward(common::input(&cfg, &[false, true], &dev, 22));
+    let out = net.forward(crate::common::input(&cfg, &[false, true], &dev, 22));
     let (n, m) = (cfg.num_lane_queries, cfg.num_object_queries);
     let lane_p = host(softmax(out.lanes.logits.clone(), 2).narrow(2, 1, 1));
     let assoc = host(sigmoid(out.lanes.assoc_logits.clone()));

@@ -1,7 +1,5 @@
 //! The paper's presets build; their sizes; a forward at a reduced input size.
 
-mod common;
-
 use burn::module::Module;
 use burn::prelude::*;
 use model::{StsuConfig, num_trainable_params};
@@ -20,7 +18,7 @@ fn small_and_large_build_and_count_parameters() {
         // A reduced input (64 x 112 -> 4 x 7 tokens) keeps the test fast.
         let mut small_input = cfg.clone();
         small_input.input_size = [64, 112];
-        let out = net.forward(common::input(&small_input, &[false], &dev, 32));
+        let out = net.forward(crate::common::input(&small_input, &[false], &dev, 32));
         assert_eq!(out.lanes.logits.dims(), [1, 100, 2]);
         assert_eq!(out.lanes.assoc_logits.dims(), [1, 100, 100]);
         assert_eq!(out.objects.logits.dims(), [1, 100, 7]);

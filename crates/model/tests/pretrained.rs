@@ -18,23 +18,18 @@ fn weights_dir() -> PathBuf {
     }
 }
 
-/// The checkpoint's path, or `None` (after saying why) when the test is to be skipped.
-fn checkpoint_or_skip() -> Option<PathBuf> {
+/// The checkpoint's path, or `None` after [`testkit::skip`] (a failure when
+/// `BEVGRAPH_REQUIRE_WEIGHTS=1`, as in CI).
+fn checkpoint_or_skip(test: &str) -> Option<PathBuf> {
     let path = weights_dir().join(MOBILENET_V2_FILE);
     if path.is_file() {
         return Some(path);
     }
-    if std::env::var("BEVGRAPH_REQUIRE_WEIGHTS").as_deref() == Ok("1") {
-        panic!(
-            "BEVGRAPH_REQUIRE_WEIGHTS=1 but {} does not exist (run scripts/fetch-weights.sh)",
-            path.display()
-        );
-    }
-    eprintln!(
-        "skipped: {} does not exist (run scripts/fetch-weights.sh, or set BEVGRAPH_WEIGHTS_DIR; \
-         BEVGRAPH_REQUIRE_WEIGHTS=1 makes this a failure)",
+    let why = format!(
+        "{} does not exist (run scripts/fetch-weights.sh, or set BEVGRAPH_WEIGHTS_DIR)",
         path.display()
     );
+    testkit::skip(test, testkit::Tool::Weights, &why);
     None
 }
 
@@ -63,7 +58,7 @@ fn block(net: &MobileNetV2, i: usize) -> &model::backbone::InvertedResidual {
 
 #[test]
 fn torchvision_mobilenet_v2_loads() {
-    let Some(path) = checkpoint_or_skip() else {
+    let Some(path) = checkpoint_or_skip("torchvision_mobilenet_v2_loads") else {
         return;
     };
     let dev = Device::flex();
@@ -126,7 +121,8 @@ fn torchvision_mobilenet_v2_loads() {
 
 #[test]
 fn torchvision_mobilenet_v2_loads_into_the_small_preset() {
-    let Some(path) = checkpoint_or_skip() else {
+    let Some(path) = checkpoint_or_skip("torchvision_mobilenet_v2_loads_into_the_small_preset")
+    else {
         return;
     };
     let dev = Device::flex();

@@ -6,9 +6,7 @@
 //!
 //! Runs when `BEVGRAPH_TORCH_PYTHON` names a Python with torch, numpy and safetensors
 //! (`bench/setup.sh` makes one: `.cache/venv-torch/bin/python`); otherwise each test says
-//! that it is skipped and passes. `BEVGRAPH_REQUIRE_TORCH=1` turns the skip into a failure.
-
-mod common;
+//! SKIPPED and passes. `BEVGRAPH_REQUIRE_TORCH=1` (set in CI) turns the skip into a failure.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -20,19 +18,16 @@ use model::{StsuConfig, export, pretrained};
 
 /// The Python to run, or `None` (after saying why) when the test is to be skipped.
 fn python_or_skip(test: &str) -> Option<PathBuf> {
-    match std::env::var_os("BEVGRAPH_TORCH_PYTHON") {
-        Some(p) if !p.is_empty() => Some(PathBuf::from(p)),
-        _ => {
-            if std::env::var("BEVGRAPH_REQUIRE_TORCH").as_deref() == Ok("1") {
-                panic!("BEVGRAPH_REQUIRE_TORCH=1 but BEVGRAPH_TORCH_PYTHON is not set");
-            }
-            eprintln!(
-                "skipped {test}: BEVGRAPH_TORCH_PYTHON is not set (bench/setup.sh installs torch \
-                 into .cache/venv-torch; then BEVGRAPH_TORCH_PYTHON=.cache/venv-torch/bin/python)"
-            );
-            None
-        }
+    let python = testkit::Tool::python_from("BEVGRAPH_TORCH_PYTHON");
+    if python.is_none() {
+        testkit::skip(
+            test,
+            testkit::Tool::Torch,
+            "BEVGRAPH_TORCH_PYTHON is not set (bench/setup.sh installs torch into \
+             .cache/venv-torch; then BEVGRAPH_TORCH_PYTHON=.cache/venv-torch/bin/python)",
+        );
     }
+    python
 }
 
 fn reference_script() -> PathBuf {
@@ -68,7 +63,7 @@ fn parity(cfg: &StsuConfig, name: &str) {
     let dev = Device::flex();
     dev.seed(21);
     let net = cfg.init(&dev).valid();
-    let input = common::input(cfg, &[false, true], &dev, 22);
+    let input = crate::common::input(cfg, &[false, true], &dev, 22);
     let out = export::write_reference_dir(dir.path(), &net, cfg, &input).expect("export");
     assert_eq!(out.aux.len(), cfg.transformer.num_decoder_layers - 1);
     let dir_arg = dir.path().to_str().expect("utf-8 path");
@@ -174,8 +169,8 @@ fn torchvision_resnet_written_by_torch_loads() {
         let mut io = SafetensorsStore::from_file(dir.path().join("resnet_io.safetensors"));
         let x = tensor::<4>(&mut io, "x", &dev);
         let f = net.forward(x);
-        let d_out = common::max_diff(f.out, tensor::<4>(&mut io, "out", &dev));
-        let d_low = common::max_diff(f.low_level, tensor::<4>(&mut io, "low_level", &dev));
+        let d_out = crate::common::max_diff(f.out, tensor::<4>(&mut io, "out", &dev));
+        let d_low = crate::common::max_diff(f.low_level, tensor::<4>(&mut io, "low_level", &dev));
         assert!(
             d_out < 1e-4 && d_low < 1e-4,
             "{block}: out {d_out}, low_level {d_low}"

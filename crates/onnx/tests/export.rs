@@ -2,13 +2,11 @@
 //! named inputs and outputs with a symbolic batch axis, is topologically ordered, has no
 //! batch norm left, and carries the config; unsupported settings fail with their path.
 
-mod common;
-
 use std::collections::HashSet;
 
+use crate::common::network;
 use burn::nn::PaddingConfig2d;
 use burn::prelude::*;
-use common::network;
 use model::StsuConfig;
 use onnx::proto::{ModelProto, ValueInfoProto};
 use prost::Message;

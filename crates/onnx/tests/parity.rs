@@ -8,10 +8,8 @@
     allow(unused_imports, dead_code, clippy::needless_return)
 )]
 
-mod common;
-
+use crate::common::{input, max_abs_diff, network, ort_library, outputs};
 use burn::prelude::*;
-use common::{heavy, input, max_abs_diff, network, ort_library, outputs};
 use model::StsuConfig;
 use model::backbone::{BackboneConfig, MobileNetV2Config, ResNetConfig};
 
@@ -196,10 +194,8 @@ fn other_backbones_and_output_stride_8_match_burn() {
 }
 
 #[test]
+#[ignore = "heavy (a minute): scripts/heavy-tests.sh runs it"]
 fn small_preset_at_reduced_input_matches_burn() {
-    if !heavy("small_preset_at_reduced_input_matches_burn") {
-        return;
-    }
     if ort_library("small_preset_at_reduced_input_matches_burn").is_none() {
         return;
     }

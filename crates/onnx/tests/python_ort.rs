@@ -1,14 +1,12 @@
 //! The exported file in Python's `onnxruntime` gives the burn model's outputs (within
 //! 1e-4). Runs when `BEVGRAPH_ORT_PYTHON` names a Python with `onnxruntime` and `numpy`
-//! (`.ci/run` makes one in `.cache/venv-ort`); says SKIPPED otherwise.
+//! (`.ci/run` makes one in `.cache/venv-ort`); says SKIPPED otherwise, and fails instead
+//! when `BEVGRAPH_REQUIRE_ORT_PYTHON=1` (CI).
 
-mod common;
-
-use std::path::PathBuf;
 use std::process::Command;
 
+use crate::common::{host, input, max_abs_diff, network, outputs};
 use burn::prelude::*;
-use common::{host, input, max_abs_diff, network, outputs};
 use model::StsuConfig;
 
 /// Runs the model given as argv[1] on the raw inputs in argv[2] and writes each output as
@@ -31,9 +29,11 @@ print("onnxruntime", ort.__version__, "outputs", names)
 
 #[test]
 fn python_onnxruntime_matches_burn() {
-    let Some(python) = std::env::var_os("BEVGRAPH_ORT_PYTHON").map(PathBuf::from) else {
-        eprintln!(
-            "SKIPPED python_onnxruntime_matches_burn: set BEVGRAPH_ORT_PYTHON to a Python with onnxruntime and numpy"
+    let Some(python) = testkit::Tool::python_from("BEVGRAPH_ORT_PYTHON") else {
+        testkit::skip(
+            "python_onnxruntime_matches_burn",
+            testkit::Tool::OrtPython,
+            "BEVGRAPH_ORT_PYTHON is not set (a Python with onnxruntime and numpy)",
         );
         return;
     };

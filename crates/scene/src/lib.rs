@@ -5,10 +5,10 @@
 //! edges "lane j starts where lane i ends", and for predictions an N × N association
 //! probability matrix) plus the traffic [`Object`]s on the ground plane (class, centre,
 //! length, width, heading). Everything is in metres in the camera-aligned bird's-eye-view
-//! frame: x to the right, z forward (SPEC §1); the conversion to the network's normalised
-//! coordinates lives elsewhere (`geom`).
+//! frame: x to the right, z forward (docs/protocol.md §1); the conversion to the network's
+//! normalised coordinates lives elsewhere (`geom`).
 //!
-//! This crate owns the JSON format (DESIGN.md, "Formats"): [`read_scenes`] reads JSON
+//! This crate owns the JSON format (docs/formats.md §1): [`read_scenes`] reads JSON
 //! Lines, a single scene, or a JSON array of scenes, detected by content, and validates
 //! every scene for its [`SceneKind`]; its errors name the file, the line, the field and
 //! what was expected, e.g.

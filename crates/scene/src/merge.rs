@@ -1,4 +1,4 @@
-//! Junction merging for display (the paper's supplementary material, SPEC §2).
+//! Junction merging for display (the paper's supplementary material, docs/protocol.md §2).
 
 use crate::types::{Centerline, LaneGraph};
 

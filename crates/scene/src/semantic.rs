@@ -1,6 +1,6 @@
-//! The refined semantic map of a prediction (the refinement net's output, SPEC §6): per-class
-//! probabilities on the BEV label grid, stored as a PNG beside the scene file and referenced
-//! from the scene.
+//! The refined semantic map of a prediction (the refinement net's output, docs/model.md §1):
+//! per-class probabilities on the BEV label grid, stored as a PNG beside the scene file and
+//! referenced from the scene.
 //!
 //! # Format (version 1)
 //!
@@ -10,8 +10,8 @@
 //!   the map's planes in order, each a class of the file's class list, no repetitions.
 //! - The PNG: 16-bit grayscale, [`GRID`]`[1]` = 200 pixels wide and `C` x [`GRID`]`[0]` =
 //!   `C` x 196 pixels high: the `C` class planes stacked vertically in the order of
-//!   `classes`, each the 196 x 200 grid of SPEC §1 (row 0 the far edge, column 0 the left
-//!   edge). A pixel is `round(p * 65535)` for the class probability `p`. The background
+//!   `classes`, each the 196 x 200 grid of docs/protocol.md §1 (row 0 the far edge, column 0 the
+//!   left edge). A pixel is `round(p * 65535)` for the class probability `p`. The background
 //!   (no-object) class is not stored: it is `1 -` the sum of the planes.
 //!
 //! The scene reader checks the field and the PNG's header (the file exists, is a 16-bit
@@ -24,7 +24,7 @@ use image::{DynamicImage, ImageBuffer, ImageDecoder, ImageFormat, ImageReader, L
 
 use crate::error::SceneError;
 
-/// The grid of every semantic map, `[rows, cols]`: the 196 x 200 label grid of SPEC §1.
+/// The grid of every semantic map, `[rows, cols]`: the 196 x 200 label grid of docs/protocol.md §1.
 pub const GRID: [usize; 2] = [196, 200];
 
 /// The largest stored value: probability 1.

@@ -1,8 +1,6 @@
 //! File layouts: JSON Lines, one scene, an array of scenes, detected by content.
 
-mod common;
-
-use common::{Files, lane};
+use crate::common::{Files, lane};
 use scene::SceneKind::{GroundTruth as Gt, Prediction as Pred};
 use scene::{ClassList, ReadOptions, Source, parse_scene};
 

@@ -1,9 +1,7 @@
 //! Every validation rule, read from a real file: each message names the file, the line
 //! (and column where the parser knows it), the field and what was expected.
 
-mod common;
-
-use common::{CAR, Files, lane};
+use crate::common::{CAR, Files, lane};
 use scene::SceneKind::{GroundTruth as Gt, Prediction as Pred};
 
 /// A JSON Lines file whose line 2 is `bad` (line 1 is a valid scene).

@@ -2,9 +2,7 @@
 //! read back, written canonically, and every way it can be wrong named by file, line and
 //! field.
 
-mod common;
-
-use common::Files;
+use crate::common::Files;
 use scene::SceneKind::{GroundTruth as Gt, Prediction as Pred};
 use scene::semantic::GRID;
 use scene::{SemanticMap, SemanticRef, write_scenes};

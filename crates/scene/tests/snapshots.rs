@@ -1,8 +1,6 @@
 //! Snapshots of the messages users see most: one per kind of problem.
 
-mod common;
-
-use common::{Files, lane};
+use crate::common::{Files, lane};
 use scene::SceneKind::{GroundTruth as Gt, Prediction as Pred};
 
 #[test]

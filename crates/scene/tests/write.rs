@@ -1,10 +1,8 @@
 //! Writing: canonical JSON Lines, exact round trips, atomic replacement.
 
-mod common;
-
 use std::f64::consts::PI;
 
-use common::Files;
+use crate::common::Files;
 use proptest::prelude::*;
 use scene::SceneKind::{GroundTruth as Gt, Prediction as Pred};
 use scene::{

@@ -135,7 +135,7 @@ impl OptimizerConfig {
 }
 
 impl Default for OptimizerConfig {
-    /// SPEC §7 (reference code): lr 1e-4 for the transformer and heads, 1e-5 for the
+    /// docs/model.md §2 (reference code): lr 1e-4 for the transformer and heads, 1e-5 for the
     /// backbone, weight decay 1e-4, clipping at 0.1.
     fn default() -> Self {
         OptimizerConfig {

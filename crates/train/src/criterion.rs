@@ -1,4 +1,4 @@
-//! [`SetCriterion`]: the losses of SPEC §7 on the matched queries (DETR's `SetCriterion`),
+//! [`SetCriterion`]: the losses of docs/model.md §2 on the matched queries (DETR's `SetCriterion`),
 //! with typed [`LossWeights`] and [`LossTerms`].
 
 use burn::prelude::*;
@@ -10,8 +10,8 @@ use crate::targets::SampleTargets;
 
 /// The weights of the loss terms and the class balancing inside them.
 ///
-/// Defaults are this project's recipe (`../shared/notes/training-recipe.md`), which follows
-/// SPEC §7 (`L_CE + lambda L1`, no-object weight 0.3 for lanes) and DETR. For comparison, the
+/// Defaults are this project's recipe (docs/model.md §2.5), which follows docs/model.md §2
+/// (`L_CE + lambda L1`, no-object weight 0.3 for lanes) and DETR. For comparison, the
 /// reference code's training script uses detection 3, control points 3 (an L1 *mean* over
 /// the coordinates, i.e. `1 / 2R` of our sum), association 2 (positives weighted 3), object
 /// class 3 (with per-class weights and no-object weight 1), centre 3, size 1, angle 2,
@@ -22,7 +22,7 @@ pub struct LossWeights {
     #[config(default = 1.0)]
     pub lane_class: f64,
     /// Control-point L1 (summed over the `2 R` coordinates, divided by the batch's GT
-    /// lanes). 3 as the recipe; SPEC §7's matching uses 1, the reference code 3 on a mean.
+    /// lanes). 3 as the recipe; docs/model.md §2's matching uses 1, the reference code 3 on a mean.
     #[config(default = 3.0)]
     pub lane_control: f64,
     /// Association binary cross-entropy.
@@ -31,7 +31,7 @@ pub struct LossWeights {
     /// Object class cross-entropy.
     #[config(default = 1.0)]
     pub object_class: f64,
-    /// Box-centre L1 (SPEC §7's matching weight).
+    /// Box-centre L1 (docs/model.md §2's matching weight).
     #[config(default = 2.0)]
     pub object_center: f64,
     /// Box-size L1 (long and short side).
@@ -40,7 +40,7 @@ pub struct LossWeights {
     /// Box angle `|cos 2a - cos 2phi| + |sin 2a - sin 2phi|`.
     #[config(default = 1.0)]
     pub object_angle: f64,
-    /// Class weight of "no lane" (class 0) in the lane cross-entropy (SPEC §7: 0.3).
+    /// Class weight of "no lane" (class 0) in the lane cross-entropy (docs/model.md §2: 0.3).
     #[config(default = 0.3)]
     pub lane_no_object: f64,
     /// Class weight of "no object" (the last class) in the object cross-entropy: 0.1 as

@@ -1,8 +1,8 @@
-//! Training the STSU network (SPEC §7): DETR's roles with typed values.
+//! Training the STSU network (docs/model.md §2): DETR's roles with typed values.
 //!
 //! - [`SampleTargets`]: one sample's ground truth (a [`scene::Scene`] in metres) in the
 //!   network's normalised units;
-//! - [`HungarianMatcher`]: per sample, the cost matrices of SPEC §7 batched on the device
+//! - [`HungarianMatcher`]: per sample, the cost matrices of docs/model.md §2 batched on the device
 //!   and the exact assignment on the CPU (`lsap`);
 //! - [`SetCriterion`]: the loss terms ([`LossTerms`], weighted by [`LossWeights`]) of the
 //!   matched queries, with DETR's auxiliary decoder-layer losses; [`matched_control_error`]

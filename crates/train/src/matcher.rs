@@ -1,4 +1,4 @@
-//! [`HungarianMatcher`]: the one-to-one assignment of queries to ground truth (SPEC §7,
+//! [`HungarianMatcher`]: the one-to-one assignment of queries to ground truth (docs/model.md §2,
 //! DETR's `HungarianMatcher`).
 
 use burn::prelude::*;
@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use crate::targets::SampleTargets;
 
-/// The weights of the matching cost (SPEC §7; the reference code's `set_cost_*` defaults).
+/// The weights of the matching cost (docs/model.md §2; the reference code's `set_cost_*` defaults).
 ///
 /// Lanes: `cost_class * (-p_lane) + cost_control * L1`, the L1 distance summed over the
 /// `2 R` control-point coordinates. Objects: `cost_object_class * (-p_class)
@@ -15,22 +15,22 @@ use crate::targets::SampleTargets;
 /// `angle = |cos 2a - cos 2phi| + |sin 2a - sin 2phi|` (the loss of the criterion).
 #[derive(Config, Debug)]
 pub struct MatcherConfig {
-    /// Weight of the negated lane probability (SPEC: 2).
+    /// Weight of the negated lane probability (docs/model.md §2: 2).
     #[config(default = 2.0)]
     pub cost_class: f64,
-    /// Weight of the control-point L1 distance (SPEC: 1).
+    /// Weight of the control-point L1 distance (docs/model.md §2: 1).
     #[config(default = 1.0)]
     pub cost_control: f64,
-    /// Weight of the negated probability of the target's object class (SPEC: 3).
+    /// Weight of the negated probability of the target's object class (docs/model.md §2: 3).
     #[config(default = 3.0)]
     pub cost_object_class: f64,
-    /// Weight of the box-centre L1 distance (SPEC: 2).
+    /// Weight of the box-centre L1 distance (docs/model.md §2: 2).
     #[config(default = 2.0)]
     pub cost_center: f64,
-    /// Weight of the box-size L1 distance (SPEC: 1).
+    /// Weight of the box-size L1 distance (docs/model.md §2: 1).
     #[config(default = 1.0)]
     pub cost_size: f64,
-    /// Weight of the angle term (SPEC: 1).
+    /// Weight of the angle term (docs/model.md §2: 1).
     #[config(default = 1.0)]
     pub cost_angle: f64,
 }
@@ -101,7 +101,7 @@ pub struct SampleCosts {
     pub objects: CostMatrix,
 }
 
-/// The Hungarian matcher of SPEC §7.
+/// The Hungarian matcher of docs/model.md §2.
 #[derive(Clone, Debug)]
 pub struct HungarianMatcher {
     /// The cost weights.
@@ -294,7 +294,7 @@ impl HungarianMatcher {
 }
 
 impl Default for HungarianMatcher {
-    /// The matcher with SPEC §7's weights.
+    /// The matcher with docs/model.md §2's weights.
     fn default() -> Self {
         Self::new(MatcherConfig::new())
     }

@@ -1,4 +1,4 @@
-//! The refine stage (SPEC §6, the paper's "we train the refinement net independently using
+//! The refine stage (docs/model.md §1, the paper's "we train the refinement net independently using
 //! the cross-entropy loss, not backpropagating through the rest of the network"): a trained
 //! main network, frozen, feeds [`model::refine::RefineNet`], which alone is optimised.
 //!

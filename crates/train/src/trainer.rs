@@ -1,4 +1,4 @@
-//! The training loop (SPEC §7): AdamW with a lower backbone learning rate, global-norm
+//! The training loop (docs/model.md §2): AdamW with a lower backbone learning rate, global-norm
 //! gradient clipping, the [`crate::schedule`], the multi-threaded [`crate::loader`], a NaN
 //! guard, a JSON-lines log, periodic validation with the `stsu-v1` metrics, and `best` /
 //! `last` checkpoints that a resumed run continues from exactly ([`crate::run`]).
@@ -483,7 +483,7 @@ pub struct StepOutcome {
     pub backbone_lr: f64,
 }
 
-/// The optimisation step of a run (SPEC §7), shared by [`train`] and `bevgraph bench
+/// The optimisation step of a run (docs/model.md §2), shared by [`train`] and `bevgraph bench
 /// train` (which times it against the PyTorch reference).
 ///
 /// With [`TrainConfig::workers`] > 1 the step is data-parallel on the CPU: the batch is cut

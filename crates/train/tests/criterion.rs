@@ -153,7 +153,7 @@ fn softplus(x: f64) -> f64 {
     x.max(0.0) + (-x.abs()).exp().ln_1p()
 }
 
-/// SPEC §7's loss terms of one layer, computed with scalars from the given matches.
+/// `docs/model.md` §2's loss terms of one layer, computed with scalars from the given matches.
 fn scalar_terms(
     layer: &Layer,
     targets: &[SampleTargets],

@@ -91,7 +91,7 @@ fn softmax(l: &[f32]) -> Vec<f64> {
     e.iter().map(|v| v / s).collect()
 }
 
-/// SPEC §7's lane cost, as a scalar formula.
+/// `docs/model.md` §2's lane cost, as a scalar formula.
 fn lane_cost(cfg: &MatcherConfig, o: &Outputs, s: usize, q: usize, t: &[[f32; 2]]) -> f64 {
     let p = softmax(&o.lane_logits[s][q])[1];
     let l1: f64 = o.control[s][q]
@@ -102,7 +102,7 @@ fn lane_cost(cfg: &MatcherConfig, o: &Outputs, s: usize, q: usize, t: &[[f32; 2]
     -cfg.cost_class * p + cfg.cost_control * l1
 }
 
-/// SPEC §7's object cost, as a scalar formula.
+/// `docs/model.md` §2's object cost, as a scalar formula.
 fn object_cost(
     cfg: &MatcherConfig,
     o: &Outputs,
@@ -226,7 +226,7 @@ proptest! {
 
     /// The assignment's total cost equals the brute-force minimum, for up to 6 queries and
     /// 4 targets (and the transposed case, more targets than queries); the costs are the
-    /// scalar formulas of SPEC §7.
+    /// scalar formulas of `docs/model.md` §2.
     #[test]
     fn equals_brute_force(
         (o, t) in (1usize..=6, 1usize..=6).prop_flat_map(|(n, m)| (outputs(1, n, m), targets(6, 6)))

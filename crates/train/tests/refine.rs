@@ -3,13 +3,11 @@
 //! on a tiny synthetic dataset that leave the main checkpoint untouched, and a stopped
 //! stage that resumes to the uninterrupted stage's weights.
 
-mod common;
-
 use std::path::Path;
 
+use crate::common::synth;
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
-use common::synth;
 use geom::{BevBox, Mask, Pinhole, Point, Roi};
 use model::refine::RefineConfig;
 use model::{SampleCamera, StsuConfig};
@@ -329,7 +327,7 @@ fn a_resumed_refine_stage_ends_with_the_uninterrupted_weights() {
     let refine_weights = |run: &Path| {
         let last = run.join(REFINE_DIR).join("last");
         let (net, _) = model::refine::load(&last, &Device::flex()).expect("refine loads");
-        common::named_float_tensors(&net)
+        crate::common::named_float_tensors(&net)
     };
 
     let full = tmp.path().join("full");

@@ -4,12 +4,10 @@
 //! small batch; frozen backbone layers stay as they were through a resume; data-parallel
 //! workers give the one-pass gradient and train.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 
+use crate::common::{named_float_tensors, named_gradients, synth};
 use burn::prelude::*;
-use common::{named_float_tensors, named_gradients, synth};
 use train::config::{Duration, TrainConfig};
 use train::trainer::{Silent, Stepper, TrainError, TrainOptions, train, train_split};
 

@@ -14,10 +14,11 @@ use crate::select::{Selection, lane_alpha, select};
 /// height above it and the camera's pitch and roll relative to it (as a dataset records
 /// them: pitch positive looking down, roll about the forward axis).
 ///
-/// A BEV point `(x, z)` of a scene is the camera-frame `x` and `z` of a ground point (SPEC
-/// §1: the BEV plane is the camera's x–z plane). [`Ground::camera_point`] finds its `y`:
-/// the plane is `sin(roll) cos(pitch) x + cos(roll) cos(pitch) y + sin(pitch) z = height`,
-/// so for a level camera `y = height`.
+/// A BEV point `(x, z)` of a scene is the camera-frame `x` and `z` of a ground point
+/// (docs/protocol.md §1: the BEV plane is the camera's x–z plane). [`Ground::camera_point`]
+/// finds its `y`: the plane is
+/// `sin(roll) cos(pitch) x + cos(roll) cos(pitch) y + sin(pitch) z = height`, so for a level
+/// camera `y = height`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ground {
     /// Camera height above the ground (metres).

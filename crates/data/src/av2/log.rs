@@ -521,8 +521,8 @@ impl Av2Log {
         Some((city_from_ego * self.camera.ego_from_camera).inverse())
     }
 
-    /// The ground truth of the front camera at `timestamp_ns` (SPEC §4, as for nuScenes:
-    /// see the [module docs](super)), or why there is none (a [`skip`] reason).
+    /// The ground truth of the front camera at `timestamp_ns` (docs/protocol.md §4, as for
+    /// nuScenes: see the [module docs](super)), or why there is none (a [`skip`] reason).
     pub fn ground_truth(
         &self,
         timestamp_ns: i64,

@@ -1,4 +1,4 @@
-//! Argoverse 2 sensor logs -> ground truth (SPEC §4, applied as for nuScenes).
+//! Argoverse 2 sensor logs -> ground truth (docs/protocol.md §4, applied as for nuScenes).
 //!
 //! [`Av2Source::open`] finds the logs under a dataroot (the dataroot itself, its
 //! sub-directories, or theirs: `DATAROOT/{train,val,test}/<log_id>/` as the dataset is
@@ -10,7 +10,7 @@
 //! | step | here |
 //! | --- | --- |
 //! | pose of a frame | the ego pose at exactly the image's timestamp (`city_SE3_egovehicle`; AV2 records one per camera frame), else the frame is skipped |
-//! | to the camera frame | city → ego → `ring_front_center` (quaternions w, x, y, z, nalgebra f64); keep the camera's `(x, z)`: x right, z forward (SPEC §1) |
+//! | to the camera frame | city → ego → `ring_front_center` (quaternions w, x, y, z, nalgebra f64); keep the camera's `(x, z)`: x right, z forward (docs/protocol.md §1) |
 //! | lanes | `VEHICLE` and `BUS` lane segments (`BIKE` with [`Av2Options::bike_lanes`]); centerline = mean of the boundaries resampled to 10 points by normalised arc length (av2-api's convention, [`map`]), in travel order; a lane is considered when one of its points is within 100 m (L1, city xy) of the camera |
 //! | visible cells, 10-cell rule, fit | the synthetic world's helpers: the centerline cut into steps of at most 0.25 m, cells of the ROI grid inside the horizontal FOV, lanes with fewer than 10 visible cells dropped, 3 control points in travel order |
 //! | incidence | the map's `successors`, restricted to kept lanes |

@@ -1,5 +1,5 @@
-//! The ground truth of one nuScenes `CAM_FRONT` key frame (SPEC §4): the pose chain, the
-//! lane graph from a [`LaneMap`], the objects from the annotations, and the visibility
+//! The ground truth of one nuScenes `CAM_FRONT` key frame (docs/protocol.md §4): the pose chain,
+//! the lane graph from a [`LaneMap`], the objects from the annotations, and the visibility
 //! mask (field of view, and the lidar occlusion when the sweep is there).
 //!
 //! # The BEV transform (the reference code's)

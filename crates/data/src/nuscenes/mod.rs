@@ -1,6 +1,6 @@
 //! nuScenes: typed readers for the tables (`v1.0-*/<table>.json`) and the map expansion
-//! (`maps/expansion/<location>.json`), and the ground truth of SPEC §4 per `CAM_FRONT` key
-//! frame, served to the `prepare` driver by [`NuScenesSource`].
+//! (`maps/expansion/<location>.json`), and the ground truth of docs/protocol.md §4 per `CAM_FRONT`
+//! key frame, served to the `prepare` driver by [`NuScenesSource`].
 //!
 //! - [`tables`]: one record struct per table, nuScenes' field names (read and written with
 //!   `serde_json`).

@@ -1,6 +1,6 @@
 //! [`NuScenesSource`]: the samples of a nuScenes release as the `prepare` driver's
 //! [`PrepareSource`]: one sample per key frame with a `CAM_FRONT` image, its ground truth
-//! by SPEC §4 ([`super::gt`]).
+//! by docs/protocol.md §4 ([`super::gt`]).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

@@ -1,6 +1,6 @@
 //! The PON train / val split of the nuScenes scenes (Roddick & Cipolla, CVPR 2020), which
-//! the paper and its reference code use (SPEC §4.8). The lists are data files beside this
-//! one (`pon_train.txt`, `pon_val.txt`: one scene name per line, `#` comments), compiled in.
+//! the paper and its reference code use (docs/protocol.md §4.8). The lists are data files beside
+//! this one (`pon_train.txt`, `pon_val.txt`: one scene name per line, `#` comments), compiled in.
 
 use std::collections::HashSet;
 use std::sync::OnceLock;

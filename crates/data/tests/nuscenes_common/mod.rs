@@ -1,5 +1,5 @@
 //! A tiny nuScenes data root built from the real key frame in
-//! `../shared/data/nuscenes-frame` (read in place): its calibration, ego pose and 69
+//! `testdata/nuscenes-frame` (read in place): its calibration, ego pose and 69
 //! annotated boxes written as nuScenes tables with our record types, the real image linked
 //! in, and a small map expansion with lanes along the camera's view (the frame comes
 //! without a map).
@@ -16,10 +16,7 @@ use serde_json::Value;
 
 /// The real frame's directory.
 pub fn frame_dir() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/data/nuscenes-frame"
-    ))
+    testkit::testdata("nuscenes-frame")
 }
 
 /// `frame.json`, parsed; panics naming the missing path (test data must be there).

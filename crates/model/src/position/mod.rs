@@ -1,5 +1,5 @@
 //! Positional encodings of the feature map: DETR's image encoding, the paper's BEV
-//! encoding, and the split of the two (SPEC §6, paper §3.3 "BEV positional embedding").
+//! encoding, and the split of the two (docs/model.md §1, paper §3.3 "BEV positional embedding").
 //!
 //! All three are sine encodings (see [`sine_channel`]) of positions normalised to `[0, 1]`
 //! and scaled by `2 pi`; the first half of an encoding's channels encodes the vertical

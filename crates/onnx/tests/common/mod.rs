@@ -84,9 +84,9 @@ pub fn input(size: [usize; 2], left: &[bool], device: &Device, seed: u64) -> Sts
     StsuInput::new(images, &cams)
 }
 
-/// The ONNX Runtime library, or `None` with a line on stderr saying the test is skipped:
-/// when the `ort` feature is off (`cargo test -p onnx --features ort` runs them), or when
-/// no libonnxruntime is found, which fails instead when `BEVGRAPH_REQUIRE_ORT=1` (CI).
+/// The ONNX Runtime library, or `None` after [`testkit::skip`] (a failure when
+/// `BEVGRAPH_REQUIRE_ORT=1`, as in CI): when the `ort` feature (on by default) is off, or
+/// when no libonnxruntime is found.
 pub fn ort_library(test: &str) -> Option<PathBuf> {
     #[cfg(feature = "ort")]
     {
@@ -94,26 +94,14 @@ pub fn ort_library(test: &str) -> Option<PathBuf> {
             return Some(p);
         }
         let why = "no libonnxruntime (run scripts/fetch-onnxruntime.sh)";
-        if std::env::var("BEVGRAPH_REQUIRE_ORT").is_ok_and(|v| v == "1") {
-            panic!("{test}: BEVGRAPH_REQUIRE_ORT=1 but {why}");
-        }
-        eprintln!("SKIPPED {test}: {why}");
+        testkit::skip(test, testkit::Tool::Ort, why);
         None
     }
     #[cfg(not(feature = "ort"))]
     {
-        eprintln!("SKIPPED {test}: the `ort` feature is off (cargo test -p onnx --features ort)");
+        testkit::skip(test, testkit::Tool::Ort, "the `ort` feature is off");
         None
     }
-}
-
-/// Whether the heavy tests run (`BEVGRAPH_HEAVY_TESTS=1`).
-pub fn heavy(test: &str) -> bool {
-    let on = std::env::var("BEVGRAPH_HEAVY_TESTS").is_ok_and(|v| v == "1");
-    if !on {
-        eprintln!("SKIPPED {test}: set BEVGRAPH_HEAVY_TESTS=1");
-    }
-    on
 }
 
 /// A tensor as host data.

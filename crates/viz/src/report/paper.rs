@@ -100,7 +100,8 @@ mod tests {
             .iter()
             .find(|l| l.method.starts_with("Ours"))
             .expect("Table 1 Ours");
-        // SPEC §5: M-Pre 60.7, M-Rec 54.7, Detect 60.6, C-Pre 60.5, C-Rec 52.2, C-IoU 38.9.
+        // docs/protocol.md §5: M-Pre 60.7, M-Rec 54.7, Detect 60.6, C-Pre 60.5, C-Rec 52.2,
+        // C-IoU 38.9.
         assert_eq!(
             [
                 ours.m_precision,

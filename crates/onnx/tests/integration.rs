@@ -1,0 +1,8 @@
+//! The integration tests of this crate, in one test binary (one link for all of them):
+//! each file of `tests/` is a module; the shared helpers are `common`.
+
+mod common;
+mod export;
+mod parity;
+mod python_ort;
+mod tract;

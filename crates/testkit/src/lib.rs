@@ -1,0 +1,148 @@
+//! What bevgraph's tests share (a dev-dependency only; nothing of the product uses it).
+//!
+//! - [`testdata`]: a path in the repository's `testdata/` folder (real third-party data for
+//!   tests, with its licence in `testdata/README.md`). Missing data is a failure that names
+//!   the path, never a skip.
+//! - [`Tool`] and [`skip`]: a test that needs an optional outside tool (PyTorch, ONNX
+//!   Runtime, nuscenes-devkit, Chromium, the ImageNet weights) either runs or says
+//!   `SKIPPED <test>: <why>` on stderr. Each tool has a require switch
+//!   (`BEVGRAPH_REQUIRE_<TOOL>=1`, or `BEVGRAPH_REQUIRE_ALL=1` for all) that turns its skip
+//!   into a failure; CI sets them all. When `BEVGRAPH_SKIP_LOG` names a file, every skip is
+//!   also appended to it as one line, so that a run can count its skips (the test harness
+//!   hides the stderr of tests that pass).
+//! - [`heavy`]: whether the heavy variants run (`BEVGRAPH_HEAVY_TESTS=1`,
+//!   `scripts/heavy-tests.sh`).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// The repository's root directory.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// `testdata/<rel>` of the repository; panics naming the path when it is not there.
+pub fn testdata(rel: &str) -> PathBuf {
+    let path = repo_root().join("testdata").join(rel);
+    assert!(
+        path.exists(),
+        "test data missing: {} (the repository's testdata/ folder, see testdata/README.md)",
+        path.display()
+    );
+    path
+}
+
+/// Whether the heavy variants of the tests run (`BEVGRAPH_HEAVY_TESTS=1`).
+pub fn heavy() -> bool {
+    std::env::var("BEVGRAPH_HEAVY_TESTS").is_ok_and(|v| v == "1")
+}
+
+/// An optional outside tool that some tests need.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tool {
+    /// PyTorch with numpy and safetensors (`bench/setup.sh`; `BEVGRAPH_TORCH_PYTHON`).
+    Torch,
+    /// The ONNX Runtime library (`scripts/fetch-onnxruntime.sh`) and the `ort` feature.
+    Ort,
+    /// Python's `onnxruntime` with numpy (`BEVGRAPH_ORT_PYTHON`).
+    OrtPython,
+    /// nuscenes-devkit in a Python (`BEVGRAPH_PYTHON`).
+    Devkit,
+    /// Headless Chromium (`scripts/install-chromium.sh`).
+    Chromium,
+    /// torchvision's ImageNet checkpoints (`scripts/fetch-weights.sh`).
+    Weights,
+}
+
+impl Tool {
+    /// Every tool, in a fixed order.
+    pub const ALL: [Tool; 6] = [
+        Tool::Torch,
+        Tool::Ort,
+        Tool::OrtPython,
+        Tool::Devkit,
+        Tool::Chromium,
+        Tool::Weights,
+    ];
+
+    /// The environment variable whose value `1` makes a missing tool a failure.
+    pub fn require_var(self) -> &'static str {
+        match self {
+            Tool::Torch => "BEVGRAPH_REQUIRE_TORCH",
+            Tool::Ort => "BEVGRAPH_REQUIRE_ORT",
+            Tool::OrtPython => "BEVGRAPH_REQUIRE_ORT_PYTHON",
+            Tool::Devkit => "BEVGRAPH_REQUIRE_DEVKIT",
+            Tool::Chromium => "BEVGRAPH_REQUIRE_CHROMIUM",
+            Tool::Weights => "BEVGRAPH_REQUIRE_WEIGHTS",
+        }
+    }
+
+    /// Whether this run requires the tool.
+    pub fn required(self) -> bool {
+        let on = |var: &str| std::env::var(var).is_ok_and(|v| v == "1");
+        on(self.require_var()) || on("BEVGRAPH_REQUIRE_ALL")
+    }
+
+    /// A Python named by the environment variable `var`, when it is set and not empty.
+    pub fn python_from(var: &str) -> Option<PathBuf> {
+        std::env::var_os(var)
+            .filter(|p| !p.is_empty())
+            .map(PathBuf::from)
+    }
+}
+
+/// Says that `test` is skipped because `tool` is missing (`why`): a `SKIPPED` line on
+/// stderr and in `BEVGRAPH_SKIP_LOG`; panics instead when the tool is required.
+pub fn skip(test: &str, tool: Tool, why: &str) {
+    assert!(
+        !tool.required(),
+        "{test}: {why}, and {} (or BEVGRAPH_REQUIRE_ALL) is 1",
+        tool.require_var()
+    );
+    let line = format!("SKIPPED {test}: {why}");
+    eprintln!("{line}");
+    if let Some(log) = std::env::var_os("BEVGRAPH_SKIP_LOG").filter(|p| !p.is_empty()) {
+        // One short line per write with O_APPEND: lines of parallel tests do not interleave.
+        let written = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .and_then(|mut f| f.write_all(format!("{line}\n").as_bytes()));
+        if let Err(e) = written {
+            eprintln!(
+                "cannot append to BEVGRAPH_SKIP_LOG {}: {e}",
+                Path::new(&log).display()
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_test_data_is_in_the_repository() {
+        for rel in [
+            "README.md",
+            "nuscenes-frame/frame.json",
+            "av2-log/annotations.feather",
+        ] {
+            assert!(testdata(rel).is_file(), "{rel}");
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "test data missing")]
+    fn missing_test_data_names_the_path() {
+        testdata("no-such-file");
+    }
+
+    #[test]
+    fn every_tool_has_its_own_switch() {
+        let mut vars: Vec<_> = Tool::ALL.iter().map(|t| t.require_var()).collect();
+        vars.sort_unstable();
+        vars.dedup();
+        assert_eq!(vars.len(), Tool::ALL.len());
+    }
+}

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# The heavy variants of the tests, which `cargo test --workspace` (and CI) leave out because
+# they take minutes on a 2-core machine:
+#   - crates/cli/tests/kill.rs: 100 SIGKILLs per command instead of 20 (BEVGRAPH_HEAVY_TESTS=1);
+#   - crates/data/tests/consistency.rs: many more seeds of the synthetic ground truth;
+#   - crates/data/tests/av2_log.rs: every pose of the Argoverse 2 log, not every 50th;
+#   - the #[ignore]d tests: nuScenes preparation with a real-size map
+#     (crates/data/tests/nuscenes_speed.rs) and the small preset's ONNX Runtime parity at
+#     224 x 400 (crates/onnx/tests/parity.rs).
+# Optimised (`--release`, a build of its own: the speed bounds are asserted only there).
+# ONNX Runtime is required (scripts/fetch-onnxruntime.sh runs first). Prints each part's
+# time and ends with the counts.
+#
+#   scripts/heavy-tests.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+scripts/fetch-onnxruntime.sh >/dev/null
+export BEVGRAPH_HEAVY_TESTS=1 BEVGRAPH_REQUIRE_ORT=1
+log=$(mktemp)
+part() {
+    local t=$SECONDS
+    echo "== $*"
+    cargo test --release --locked "$@" 2>&1 | tee -a "$log"
+    echo "-- $((SECONDS - t)) s: $*"
+}
+cargo test --release --locked --no-run -p bevgraph -p data -p onnx
+part -p bevgraph --test integration -- kill::
+part -p data --test integration -- consistency:: av2_log::
+part -p data --test integration -- --ignored --nocapture nuscenes_speed::
+part -p onnx --test integration -- --ignored parity::
+sed -n 's/^test result: [a-zA-Z]*\. \([0-9]*\) passed; \([0-9]*\) failed.*/\1 \2/p' "$log" |
+    awk '{p += $1; f += $2} END {printf "heavy: %d passed, %d failed\n", p, f}'
