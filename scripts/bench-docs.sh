@@ -27,6 +27,28 @@ mkdir -p "$out" "$work"
 
 torch_python() { bench/setup.sh --print; }
 
+# The machine the results come from (the figures depend on it: AVX-512 or not, above all).
+python3 - "$out/machine.json" <<'PY'
+import json, os, platform, sys
+info = {}
+with open("/proc/cpuinfo") as f:
+    for line in f:
+        key, _, value = line.partition(":")
+        info.setdefault(key.strip(), value.strip())
+flags = set(info.get("flags", "").split())
+machine = {
+    "cpu": info.get("model name"),
+    "cores": os.cpu_count(),
+    "memory_gib": round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1),
+    "avx2": "avx2" in flags,
+    "avx512f": "avx512f" in flags,
+    "kernel": platform.release(),
+}
+with open(sys.argv[1], "w") as f:
+    json.dump(machine, f, indent=2)
+    f.write("\n")
+PY
+
 for part in "${parts[@]}"; do
     echo "== $part"
     case "$part" in
