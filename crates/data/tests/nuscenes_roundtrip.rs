@@ -18,7 +18,7 @@
 //! reference transform, and against the direct ground truth for class, order, size and
 //! heading (within 1 cm and 0.01 rad).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use data::groundtruth::{fov_mask, ground_truth};
 use data::nuscenes::export::{ExportOptions, ExportSummary, export_synthetic, sample_token};
