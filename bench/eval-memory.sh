@@ -10,6 +10,7 @@
 #                 scenes of 0.5 MB, about 1 GB)
 #   --out DIR     where the dataset, the predictions and the results go
 #                 (default bench-out/eval-memory)
+#   --json FILE   also write the results as JSON (docs/bench/eval-memory.json)
 #
 # Steps: `bevgraph synth` makes the ground truth (tiny images: only the scenes matter);
 # a Python script writes one prediction per sample (its GT lanes with scores, then copies
@@ -26,12 +27,14 @@ cd "$(dirname "$0")/.."
 samples=2000
 lanes=290
 out=bench-out/eval-memory
+json=""
 while [ $# -gt 0 ]; do
     case "$1" in
         --samples) samples="$2"; shift 2 ;;
         --lanes) lanes="$2"; shift 2 ;;
         --out) out="$2"; shift 2 ;;
-        -h | --help) sed -n '4,22p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        --json) json="$2"; shift 2 ;;
+        -h | --help) sed -n '4,23p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "eval-memory.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
     esac
 done
@@ -75,13 +78,24 @@ with open(big, "w") as fb, open(small, "w") as fs:
 EOF
 
 # Both runs score against the whole GT; the small file's missing predictions count as empty.
-printf '%-10s %12s %14s %10s\n' file bytes max_rss_kB seconds
-for name in small big; do
+# A third run scores the big file with the openlane-v2 protocol, which reads the whole file.
+printf '%-18s %12s %14s %10s\n' run bytes max_rss_kB seconds
+runs=()
+for run in small:stsu-v1 big:stsu-v1 big:openlane-v2; do
+    name=${run%%:*} protocol=${run#*:}
     pred="$out/$name.jsonl"
-    log="$out/$name.time"
+    log="$out/$name-$protocol.time"
     /usr/bin/time -v "$bevgraph" eval --gt "$out/gt" --split all --pred "$pred" \
-        --allow-missing --quiet --json "$out/$name-metrics.json" 2>"$log"
+        --protocol "$protocol" --allow-missing --quiet --json "$out/$name-$protocol-metrics.json" 2>"$log"
     rss=$(grep 'Maximum resident set size' "$log" | grep -o '[0-9]*$')
     secs=$(grep 'Elapsed (wall clock)' "$log" | grep -o '[0-9:.]*$')
-    printf '%-10s %12s %14s %10s\n' "$name" "$(stat -c %s "$pred")" "$rss" "$secs"
+    bytes=$(stat -c %s "$pred")
+    printf '%-18s %12s %14s %10s\n' "$name $protocol" "$bytes" "$rss" "$secs"
+    runs+=("{\"file\": \"$name\", \"protocol\": \"$protocol\", \"bytes\": $bytes, \"max_rss_kb\": $rss, \"wall\": \"$secs\"}")
 done
+if [ -n "$json" ]; then
+    joined=$(IFS=,; echo "${runs[*]}")
+    printf '{"samples": %s, "lanes_per_scene": %s, "runs": [%s]}\n' "$samples" "$lanes" "$joined" |
+        "$python" -c 'import json, sys; print(json.dumps(json.load(sys.stdin), indent=2))' >"$json.tmp"
+    mv "$json.tmp" "$json"
+fi

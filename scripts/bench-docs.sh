@@ -4,7 +4,7 @@
 # crates/testkit/tests/figures.rs checks that they agree). Run it on a quiet machine: the
 # timings are only as good as the machine is idle. docs/bench/README.md lists the files.
 #
-#   scripts/bench-docs.sh [PART...]      PART: demo synth train ort (default: all four)
+#   scripts/bench-docs.sh [PART...]      PART: demo synth train ort eval-memory (default: all)
 #
 # - demo:  `bevgraph demo` (40 fresh samples, the shipped model): its timings.json and
 #          metrics files -> docs/bench/demo/
@@ -14,11 +14,13 @@
 #          preset's 2 workers, on 2 threads in one pass, on 1 thread -> docs/bench/train/
 # - ort:   `bevgraph bench ort` of the small and large presets and the small preset on
 #          ResNet-18, burn vs ONNX Runtime vs PyTorch, 2 threads -> docs/bench/ort/presets.json
+# - eval-memory: bench/eval-memory.sh, the peak memory of `bevgraph eval` on a 1.1 GB
+#          prediction file and on its first tenth -> docs/bench/eval-memory.json
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 parts=("$@")
-[[ ${#parts[@]} -gt 0 ]] || parts=(demo synth train ort)
+[[ ${#parts[@]} -gt 0 ]] || parts=(demo synth train ort eval-memory)
 cargo build --release --locked -p bevgraph
 bin=target/release/bevgraph
 out=docs/bench
@@ -84,8 +86,11 @@ for part in "${parts[@]}"; do
                 --model-config configs/model/small-resnet18.json --threads 2 --runs 7 \
                 --torch-python "$py" --json "$out/ort/presets.json"
             ;;
+        eval-memory)
+            bench/eval-memory.sh --out "$work/eval-memory" --json "$out/eval-memory.json"
+            ;;
         *)
-            echo "bench-docs.sh: unknown part '$part' (demo synth train ort)" >&2
+            echo "bench-docs.sh: unknown part '$part' (demo synth train ort eval-memory)" >&2
             exit 2
             ;;
     esac
