@@ -334,9 +334,7 @@ fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
             },
             "end_to_end": {"threads": threads, "seconds": secs, "samples_per_s": n as f64 / secs},
         });
-        let mut text = serde_json::to_string_pretty(&report)?;
-        text.push('\n');
-        scene::write_bytes_atomic(out, text.as_bytes())?;
+        crate::bench_model::write_report(out, &report)?;
     }
     Ok(())
 }

@@ -402,13 +402,7 @@ mod imp {
                 "threads": a.threads, "runs": a.runs, "warmup": a.warmup,
                 "peak_gflops": peak, "presets": report,
             });
-            let text = serde_json::to_string_pretty(&v)?;
-            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("{}: cannot create the directory", dir.display()))?;
-            }
-            scene::write_bytes_atomic(path, text.as_bytes())
-                .with_context(|| format!("writing {}", path.display()))?;
+            crate::bench_model::write_report(path, &v)?;
         }
         Ok(())
     }

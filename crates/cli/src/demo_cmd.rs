@@ -432,9 +432,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             "report": t_report,
         },
     });
-    let mut text = serde_json::to_string_pretty(&timings)?;
-    text.push('\n');
-    scene::write_bytes_atomic(&a.out.join("timings.json"), text.as_bytes())?;
+    crate::bench_model::write_report(&a.out.join("timings.json"), &timings)?;
 
     crate::outln!(
         "\nbevgraph demo: {} samples in {:.1} s (synth {t_synth:.1} s{}, predict {t_predict:.1} s, eval {t_eval:.1} s, report {t_report:.1} s)",

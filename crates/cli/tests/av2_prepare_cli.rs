@@ -2,7 +2,7 @@
 //! `testdata/av2-log` (linked, read in place) plus small JPEGs named by real pose
 //! timestamps (the test data has no images).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::common::{bevgraph, ok, s};
 use data::av2::EgoPoses;
@@ -10,15 +10,10 @@ use data::dataset::{Dataset, Split};
 
 const LOG_ID: &str = "7fab2350-7eaf-3b7e-a39d-6937a4c1bede";
 
-fn real_log() -> PathBuf {
-    testkit::testdata("av2-log/city_SE3_egovehicle.feather");
-    testkit::testdata("av2-log")
-}
-
 /// `root/val/<log>/` with the real files linked and a JPEG (half the camera's size) per
 /// timestamp.
 fn make_log(root: &Path, stamps: &[i64]) {
-    let src = real_log();
+    let src = testkit::av2_log();
     let dir = root.join("val").join(LOG_ID);
     std::fs::create_dir_all(&dir).expect("mkdir");
     for name in [
@@ -41,7 +36,8 @@ fn make_log(root: &Path, stamps: &[i64]) {
 
 #[test]
 fn prepare_av2_writes_the_dataset_and_its_summary() {
-    let poses = EgoPoses::read(&real_log().join("city_SE3_egovehicle.feather")).expect("poses");
+    let poses =
+        EgoPoses::read(&testkit::av2_log().join("city_SE3_egovehicle.feather")).expect("poses");
     let n = poses.len();
     let stamps: Vec<i64> = [n / 4, n / 2, 3 * n / 4]
         .iter()

@@ -171,8 +171,7 @@ fn setup(step: &Value, case: &str, tmp: &Path) {
 /// the pose in the middle of the log (the test data has none).
 fn av2_log(root: &Path, case: &str) {
     const LOG_ID: &str = "7fab2350-7eaf-3b7e-a39d-6937a4c1bede";
-    testkit::testdata("av2-log/city_SE3_egovehicle.feather");
-    let src = testkit::testdata("av2-log");
+    let src = testkit::av2_log();
     let dir = root.join("val").join(LOG_ID);
     for sub in ["calibration", "map"] {
         std::fs::create_dir_all(dir.join(sub)).expect("mkdir");

@@ -3,7 +3,7 @@
 //! pose follows the map, a temporary log directory with small JPEGs named by real pose
 //! timestamps goes through `prepare`, and bad files give clear errors.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use data::av2::{
     Annotations, Av2Log, Av2Map, Av2Options, Av2Source, CameraCalibration, EgoPoses, LaneType,
@@ -16,18 +16,13 @@ use nalgebra::Point3;
 
 const LOG_ID: &str = "7fab2350-7eaf-3b7e-a39d-6937a4c1bede";
 
-fn log_dir() -> PathBuf {
-    testkit::testdata("av2-log/city_SE3_egovehicle.feather");
-    testkit::testdata("av2-log")
-}
-
 fn read_log() -> Av2Log {
-    Av2Log::read(&log_dir()).expect("the real log reads")
+    Av2Log::read(&testkit::av2_log()).expect("the real log reads")
 }
 
 #[test]
 fn the_real_files_parse_with_the_right_row_counts() {
-    let dir = log_dir();
+    let dir = testkit::av2_log();
     let poses = EgoPoses::read(&dir.join("city_SE3_egovehicle.feather")).expect("poses");
     assert_eq!(poses.len(), 2706);
     assert!(poses.timestamps.windows(2).all(|w| w[0] < w[1]));
@@ -229,7 +224,7 @@ fn a_chosen_pose_sees_lanes_edges_and_cars() {
 
 /// Links (or copies) the real log's files into `dst`.
 fn link_log(dst: &Path) {
-    let src = log_dir();
+    let src = testkit::av2_log();
     std::fs::create_dir_all(dst).expect("mkdir");
     for name in [
         "calibration",

@@ -226,12 +226,7 @@ fn prepare_runs_on_the_export() {
 /// Python with the `nuscenes` package; a failure with `BEVGRAPH_REQUIRE_DEVKIT=1`, as in CI).
 #[test]
 fn the_devkit_loads_the_export() {
-    let Some(python) = testkit::Tool::python_from("BEVGRAPH_PYTHON") else {
-        testkit::skip(
-            "the_devkit_loads_the_export",
-            testkit::Tool::Devkit,
-            "BEVGRAPH_PYTHON is not set (a Python with nuscenes-devkit 1.2.0)",
-        );
+    let Some(python) = testkit::python("the_devkit_loads_the_export", testkit::Tool::Devkit) else {
         return;
     };
     let tmp = tempfile::tempdir().expect("tempdir");

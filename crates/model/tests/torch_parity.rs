@@ -16,20 +16,6 @@ use burn::store::{ModuleStore, SafetensorsStore};
 use model::backbone::{BlockKind, ResNetConfig};
 use model::{StsuConfig, export, pretrained};
 
-/// The Python to run, or `None` (after saying why) when the test is to be skipped.
-fn python_or_skip(test: &str) -> Option<PathBuf> {
-    let python = testkit::Tool::python_from("BEVGRAPH_TORCH_PYTHON");
-    if python.is_none() {
-        testkit::skip(
-            test,
-            testkit::Tool::Torch,
-            "BEVGRAPH_TORCH_PYTHON is not set (bench/setup.sh installs torch into \
-             .cache/venv-torch; then BEVGRAPH_TORCH_PYTHON=.cache/venv-torch/bin/python)",
-        );
-    }
-    python
-}
-
 fn reference_script() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/stsu_torch.py")
 }
@@ -56,7 +42,7 @@ fn run_reference(python: &Path, args: &[&str]) -> String {
 /// Exports `cfg` with seeded weights and a two-sample batch (one per traffic side) and
 /// checks the reference's outputs.
 fn parity(cfg: &StsuConfig, name: &str) {
-    let Some(python) = python_or_skip(name) else {
+    let Some(python) = testkit::python(name, testkit::Tool::Torch) else {
         return;
     };
     let dir = tempfile::tempdir().expect("temp dir");
@@ -135,7 +121,10 @@ fn tensor<const D: usize>(store: &mut SafetensorsStore, name: &str, dev: &Device
 
 #[test]
 fn torchvision_resnet_written_by_torch_loads() {
-    let Some(python) = python_or_skip("torchvision_resnet_written_by_torch_loads") else {
+    let Some(python) = testkit::python(
+        "torchvision_resnet_written_by_torch_loads",
+        testkit::Tool::Torch,
+    ) else {
         return;
     };
     let dir = tempfile::tempdir().expect("temp dir");

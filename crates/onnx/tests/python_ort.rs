@@ -29,12 +29,8 @@ print("onnxruntime", ort.__version__, "outputs", names)
 
 #[test]
 fn python_onnxruntime_matches_burn() {
-    let Some(python) = testkit::Tool::python_from("BEVGRAPH_ORT_PYTHON") else {
-        testkit::skip(
-            "python_onnxruntime_matches_burn",
-            testkit::Tool::OrtPython,
-            "BEVGRAPH_ORT_PYTHON is not set (a Python with onnxruntime and numpy)",
-        );
+    let Some(python) = testkit::python("python_onnxruntime_matches_burn", testkit::Tool::OrtPython)
+    else {
         return;
     };
     let dev = Device::flex();

@@ -64,7 +64,8 @@ fn check_in_tract(cfg: &StsuConfig, seed: u64) {
     let model_path = tmp.path().join("tiny.onnx");
     onnx::write_model(&model_path, &exported).expect("writes");
 
-    let batch = input(cfg.input_size, &[true, false], &dev, seed + 1);
+    let left_hand = [true, false];
+    let batch = input(cfg.input_size, &left_hand, &dev, seed + 1);
     let images = host(batch.images.clone());
     let intrinsics = host(batch.intrinsics.clone());
     let height = host(batch.camera_height.clone());
@@ -78,13 +79,13 @@ fn check_in_tract(cfg: &StsuConfig, seed: u64) {
             .expect("input fact");
     }
     model
-        .set_input_fact(3, bool::fact([2]).into())
+        .set_input_fact(3, bool::fact([left_hand.len()]).into())
         .expect("input fact");
     let plan = model
         .into_optimized()
         .and_then(|m| m.into_runnable())
         .expect("tract optimises the graph");
-    let left = Tensor::from_shape(&[2], &[true, false]).expect("the traffic side");
+    let left = Tensor::from_shape(&[left_hand.len()], &left_hand).expect("the traffic side");
     let got = plan
         .run(tvec![
             tract_f32(images),

@@ -3,7 +3,7 @@
 //! - [`testdata`]: a path in the repository's `testdata/` folder (real third-party data for
 //!   tests, with its licence in `testdata/README.md`). Missing data is a failure that names
 //!   the path, never a skip.
-//! - [`Tool`] and [`skip`]: a test that needs an optional outside tool (PyTorch, ONNX
+//! - [`Tool`], [`skip`] and [`python`]: a test that needs an optional outside tool (PyTorch, ONNX
 //!   Runtime, nuscenes-devkit, Chromium, the ImageNet weights) either runs or says
 //!   `SKIPPED <test>: <why>` on stderr. Each tool has a require switch
 //!   (`BEVGRAPH_REQUIRE_<TOOL>=1`, or `BEVGRAPH_REQUIRE_ALL=1` for all) that turns its skip
@@ -19,6 +19,13 @@ use std::path::{Path, PathBuf};
 /// The repository's root directory.
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// The Argoverse 2 log excerpt, `testdata/av2-log`; panics naming the path when its poses
+/// file is not there.
+pub fn av2_log() -> PathBuf {
+    testdata("av2-log/city_SE3_egovehicle.feather");
+    testdata("av2-log")
 }
 
 /// `testdata/<rel>` of the repository; panics naming the path when it is not there.
@@ -83,12 +90,38 @@ impl Tool {
         on(self.require_var()) || on("BEVGRAPH_REQUIRE_ALL")
     }
 
-    /// A Python named by the environment variable `var`, when it is set and not empty.
-    pub fn python_from(var: &str) -> Option<PathBuf> {
-        std::env::var_os(var)
-            .filter(|p| !p.is_empty())
-            .map(PathBuf::from)
+    /// For a tool that is a Python with packages: the environment variable naming that
+    /// Python, and what it must have (for the skip message).
+    fn python_var(self) -> Option<(&'static str, &'static str)> {
+        match self {
+            Tool::Torch => Some((
+                "BEVGRAPH_TORCH_PYTHON",
+                "a Python with torch, numpy and safetensors: bench/setup.sh installs one into \
+                 .cache/venv-torch",
+            )),
+            Tool::OrtPython => Some(("BEVGRAPH_ORT_PYTHON", "a Python with onnxruntime and numpy")),
+            Tool::Devkit => Some(("BEVGRAPH_PYTHON", "a Python with nuscenes-devkit 1.2.0")),
+            Tool::Ort | Tool::Chromium | Tool::Weights => None,
+        }
     }
+}
+
+/// The Python of `tool` (named by its environment variable, e.g. `BEVGRAPH_TORCH_PYTHON`),
+/// or `None` after [`skip`] when the variable is unset or empty.
+///
+/// # Panics
+/// When `tool` is not a Python tool, or (through [`skip`]) when the tool is required.
+pub fn python(test: &str, tool: Tool) -> Option<PathBuf> {
+    let Some((var, what)) = tool.python_var() else {
+        panic!("{tool:?} is not a Python tool");
+    };
+    let python = std::env::var_os(var)
+        .filter(|p| !p.is_empty())
+        .map(PathBuf::from);
+    if python.is_none() {
+        skip(test, tool, &format!("{var} is not set ({what})"));
+    }
+    python
 }
 
 /// Says that `test` is skipped because `tool` is missing (`why`): a `SKIPPED` line on
