@@ -11,6 +11,7 @@ mod bench_train;
 mod demo_cmd;
 mod eval_cmd;
 mod export_cmd;
+mod import_cmd;
 mod predict_cmd;
 mod predict_engine;
 mod prepare_cmd;
@@ -47,6 +48,10 @@ enum Command {
     /// Export a checkpoint as an ONNX model (for ONNX Runtime: `predict --engine ort`).
     #[command(after_help = export_cmd::EXAMPLES)]
     Export(export_cmd::ExportArgs),
+    /// Import a model of another code base (`import stsu`: the STSU reference code's
+    /// checkpoints, e.g. its published transformer.pth).
+    #[command(subcommand, after_help = import_cmd::EXAMPLES)]
+    Import(import_cmd::ImportCommand),
     /// Predict scenes from camera images (files or a dataset's samples) with a checkpoint.
     #[command(after_help = predict_cmd::EXAMPLES)]
     Predict(predict_cmd::PredictArgs),
@@ -82,6 +87,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => demo_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Export(args) => export_cmd::run(&args),
+        Command::Import(cmd) => import_cmd::run(&cmd),
         Command::Predict(args) => predict_cmd::run(&args),
         Command::Prepare(cmd) => prepare_cmd::run(&cmd),
         Command::ExportNuscenes(args) => prepare_cmd::run_export(&args),

@@ -346,6 +346,7 @@ pub fn run(a: &PredictArgs) -> Result<()> {
                 &mut engine,
                 refiner.as_ref(),
                 &cfg.input_size,
+                cfg.input_resize,
                 chunk,
                 &device,
                 &post,
@@ -754,11 +755,23 @@ struct Batch {
     probs: Option<Vec<f32>>,
 }
 
+/// `img` resized to `w x h` the way the model was trained to see it, channel-major in
+/// `[0, 1]`.
+pub(crate) fn network_pixels(img: &RgbImage, w: u32, h: u32, resize: model::InputResize) -> Vec<f32> {
+    match resize {
+        model::InputResize::Triangle => {
+            data::dataset::chw_pixels(&data::dataset::input_image(img, w, h))
+        }
+        model::InputResize::OpencvBilinear => data::dataset::opencv_bilinear_chw(img, w, h),
+    }
+}
+
 /// Reads, resizes and runs one batch.
 fn predict_batch(
     engine: &mut crate::predict_engine::Engine,
     refiner: Option<&Refiner>,
     input_size: &[usize; 2],
+    resize: model::InputResize,
     jobs: &mut [Job],
     device: &Device,
     post: &PostProcess,
@@ -775,9 +788,7 @@ fn predict_batch(
         let img = data::dataset::read_image(&job.path)?;
         let camera = camera_for(job, img.width(), img.height());
         job.camera = Some(camera);
-        pixels.extend(data::dataset::chw_pixels(&data::dataset::input_image(
-            &img, wu, hu,
-        )));
+        pixels.extend(network_pixels(&img, wu, hu, resize));
         cameras.push(SampleCamera {
             camera,
             height: job.height,

@@ -13,6 +13,7 @@ mod malformed;
 mod predict_cli;
 mod prepare_cli;
 mod report_browser;
+mod stsu_reference;
 mod synth_cli;
 mod train_cli;
 mod viz_cli;

@@ -618,6 +618,60 @@ pub fn input_image(img: &image::RgbImage, w: u32, h: u32) -> std::borrow::Cow<'_
     }
 }
 
+/// `img` at `w x h` as OpenCV's `cv2.resize(img.astype(float32), (w, h),
+/// interpolation=INTER_LINEAR)` computes it, channel-major (`3 x h x w`), divided by 255:
+/// the input of the STSU reference code. Half-pixel centres (`s = (d + 0.5) * scale - 0.5`,
+/// computed in `f32` as OpenCV does), two taps per axis, no antialiasing, the taps clamped
+/// at the borders, rows interpolated horizontally first; no rounding to 8 bits. The
+/// same size returns the pixels unchanged.
+pub fn opencv_bilinear_chw(img: &image::RgbImage, w: u32, h: u32) -> Vec<f32> {
+    let (sw, sh) = (img.width() as usize, img.height() as usize);
+    let (w, h) = (w as usize, h as usize);
+    if (sw, sh) == (w, h) {
+        return chw_pixels(img);
+    }
+    // OpenCV's per-axis taps: index of the first source pixel and its weight pair.
+    let taps = |dst: usize, src: usize| -> Vec<(usize, usize, f32, f32)> {
+        let scale = src as f64 / dst as f64;
+        (0..dst)
+            .map(|d| {
+                let f = ((d as f64 + 0.5) * scale - 0.5) as f32;
+                let mut s = f.floor() as i64;
+                let mut frac = f - s as f32;
+                if s < 0 {
+                    s = 0;
+                    frac = 0.0;
+                }
+                if s >= src as i64 - 1 {
+                    s = src as i64 - 1;
+                    frac = 0.0;
+                }
+                let s = s as usize;
+                ((s), (s + 1).min(src - 1), 1.0 - frac, frac)
+            })
+            .collect()
+    };
+    let (xt, yt) = (taps(w, sw), taps(h, sh));
+    let raw = img.as_raw();
+    let mut out = vec![0.0f32; 3 * w * h];
+    let mut rows = [vec![0.0f32; w], vec![0.0f32; w]];
+    for c in 0..3 {
+        for (y, &(y0, y1, b0, b1)) in yt.iter().enumerate() {
+            for (row, sy) in rows.iter_mut().zip([y0, y1]) {
+                let line = &raw[sy * sw * 3..(sy + 1) * sw * 3];
+                for (v, &(x0, x1, a0, a1)) in row.iter_mut().zip(&xt) {
+                    *v = f32::from(line[x0 * 3 + c]) * a0 + f32::from(line[x1 * 3 + c]) * a1;
+                }
+            }
+            let dst = &mut out[(c * h + y) * w..(c * h + y + 1) * w];
+            for ((d, r0), r1) in dst.iter_mut().zip(&rows[0]).zip(&rows[1]) {
+                *d = (r0 * b0 + r1 * b1) / 255.0;
+            }
+        }
+    }
+    out
+}
+
 /// An RGB image's pixels as the network reads them: channel-major (`3 x H x W`), in
 /// `[0, 1]`.
 pub fn chw_pixels(img: &image::RgbImage) -> Vec<f32> {

@@ -4,15 +4,27 @@ use std::fmt;
 
 use burn::prelude::*;
 
-use crate::backbone::{BackboneConfig, BlockKind, MobileNetV2Config, ResNetConfig};
+use crate::backbone::{BackboneConfig, BlockKind, MobileNetV2Config, ResNetConfig, Xception65Config};
 use crate::head::{AsppConfig, DeepLabHeadConfig};
 use crate::heads::{LaneHeadConfig, ObjectHeadConfig};
-use crate::position::PositionEncodingConfig;
+use crate::position::{PositionEncodingConfig, PositionEncodingKind};
 use crate::postprocess::PostProcessConfig;
 use crate::transformer::TransformerConfig;
 
 /// The names [`StsuConfig::preset`] knows.
-pub const PRESETS: [&str; 3] = ["tiny", "small", "large"];
+pub const PRESETS: [&str; 4] = ["tiny", "small", "large", "stsu-reference"];
+
+/// How an image of another size is brought to the network's input size.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum InputResize {
+    /// `image`'s triangle (bilinear, antialiased when shrinking) filter on 8-bit pixels:
+    /// what our presets are trained with.
+    Triangle,
+    /// OpenCV's `cv2.resize(..., INTER_LINEAR)` on float pixels (half-pixel centres, no
+    /// antialiasing, no rounding to 8 bits): what the STSU reference code feeds its
+    /// network.
+    OpencvBilinear,
+}
 
 /// The largest sizes [`StsuConfig::validate`] accepts: far above the paper's network
 /// (`d_model` 256, 100 queries, 3 control points, a 448 x 800 input) and any preset, low
@@ -127,6 +139,9 @@ pub struct StsuConfig {
     /// Post-processing thresholds and the BEV region.
     #[config(default = "PostProcessConfig::new()")]
     pub postprocess: PostProcessConfig,
+    /// How images of another size are resized to `input_size`.
+    #[config(default = "InputResize::Triangle")]
+    pub input_resize: InputResize,
 }
 
 fn paper_classes() -> Vec<String> {
@@ -174,6 +189,52 @@ impl StsuConfig {
         Self::small().with_transformer(TransformerConfig::large())
     }
 
+    /// The STSU reference code's published network (`transformer.pth`, docs/model.md §4),
+    /// exactly as it runs, for `bevgraph import stsu`: Xception-65 at output stride 8, its
+    /// separable ASPP (halved to stride 16), `input_proj`, the reference split positional
+    /// encoding with the camera height fixed at 1.7 m, the 4 / 4 layer transformer
+    /// (`d_model` 256, 4 heads, FFN 512), 100 + 100 queries per traffic side, its heads
+    /// (3-layer MLPs of width 256; 3 detection logits, an endpoint head, 128 association
+    /// features), its eight nuScenes classes, its input (OpenCV bilinear resize to 800 x 448,
+    /// `x / 255 * 2 - 1`) and its post-processing thresholds (lanes above 0.3, objects at
+    /// 0.3 or more, its box parameters).
+    pub fn stsu_reference() -> Self {
+        Self::new(BackboneConfig::Xception65(Xception65Config::new()))
+            .with_head(DeepLabHeadConfig::new().with_aspp(
+                AsppConfig::new().with_separable(true).with_dropout(0.0),
+            ))
+            .with_position(
+                PositionEncodingConfig::new()
+                    .with_kind(PositionEncodingKind::ReferenceSplit)
+                    .with_fixed_camera_height(Some(1.7)),
+            )
+            .with_transformer(TransformerConfig::large())
+            .with_lane_head(
+                LaneHeadConfig::new()
+                    .with_hidden(256)
+                    .with_num_layers(3)
+                    .with_assoc_dim(128)
+                    .with_assoc_hidden(256)
+                    .with_assoc_layers(3)
+                    .with_classifier_hidden(256)
+                    .with_classifier_layers(3)
+                    .with_num_logits(3)
+                    .with_endpoints(true),
+            )
+            .with_object_head(ObjectHeadConfig::new().with_hidden(256).with_num_layers(3))
+            .with_classes(scene::ClassList::nuscenes_reference().names().to_vec())
+            .with_pixel_mean([0.5; 3])
+            .with_pixel_std([0.5; 3])
+            .with_aux_loss(false)
+            .with_postprocess(
+                PostProcessConfig::new()
+                    .with_lane_emit_threshold(0.3)
+                    .with_object_emit_threshold(0.3)
+                    .with_reference_boxes(true),
+            )
+            .with_input_resize(InputResize::OpencvBilinear)
+    }
+
     /// The preset called `name` (one of [`PRESETS`]).
     ///
     /// # Errors
@@ -183,6 +244,7 @@ impl StsuConfig {
             "tiny" => Ok(Self::tiny()),
             "small" => Ok(Self::small()),
             "large" => Ok(Self::large()),
+            "stsu-reference" => Ok(Self::stsu_reference()),
             _ => Err(ConfigError::UnknownPreset(name.to_owned())),
         }
     }
@@ -308,6 +370,7 @@ impl StsuConfig {
             BackboneConfig::MobileNetV2(m) => {
                 sizes.push(("backbone.width_mult", m.width_mult, SIZE_LIMITS.width_mult));
             }
+            BackboneConfig::Xception65(_) => {}
         }
         for (name, value, max) in sizes {
             // A NaN width multiplier is refused too (it is not <= max).
@@ -363,6 +426,14 @@ impl StsuConfig {
                     ));
                 }
             }
+            BackboneConfig::Xception65(x) => {
+                if x.width_divisor == 0 || 32 % x.width_divisor != 0 {
+                    return bad(format!(
+                        "Xception-65 width_divisor must divide 32, got {}",
+                        x.width_divisor
+                    ));
+                }
+            }
         }
         if self.head.aspp.channels == 0 || self.head.aspp.rates.contains(&0) {
             return bad(format!(
@@ -408,6 +479,12 @@ impl StsuConfig {
                 "heads need at least 2 control points, assoc_dim > 0 and at least one layer per MLP"
                     .to_owned(),
             );
+        }
+        if !matches!(l.num_logits, 2 | 3) {
+            return bad(format!(
+                "lane_head.num_logits must be 2 or 3, got {}",
+                l.num_logits
+            ));
         }
         if self.input_size.contains(&0) {
             return bad(format!(

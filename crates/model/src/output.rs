@@ -5,11 +5,15 @@ use burn::prelude::*;
 /// The lane branch's output for every centerline query.
 #[derive(Clone, Debug)]
 pub struct LaneOutput {
-    /// Detection logits `[B, N, 2]`: index 0 "no lane", 1 "lane".
+    /// Detection logits `[B, N, K]`: index 1 is "lane" (K = 2: index 0 "no lane"; K = 3,
+    /// the reference code's layout: 0 unused, 2 "no object").
     pub logits: Tensor<3>,
     /// Control points `[B, N, R, 2]`, `(u, v)` in normalised BEV coordinates (sigmoid),
     /// start first.
     pub control: Tensor<4>,
+    /// End points `[B, N, 2, 2]` (start, end; `(u, v)`, sigmoid), from the reference
+    /// code's endpoint head when the model has one.
+    pub endpoints: Option<Tensor<4>>,
     /// Association features `[B, N, delta]`.
     pub assoc_features: Tensor<3>,
     /// Association logits `[B, N, N]`: entry `[b, i, j]` is the logit that lane `j`

@@ -43,6 +43,10 @@ pub struct PostProcessConfig {
     /// The grid resolution of the region (metres per cell; only checked, not used).
     #[config(default = 0.25)]
     pub resolution: f64,
+    /// The box outputs follow the STSU reference code's convention instead of ours
+    /// ([`BoxParams`]): see [`reference_box`].
+    #[config(default = false)]
+    pub reference_boxes: bool,
 }
 
 impl PostProcessConfig {
@@ -240,8 +244,12 @@ impl PostProcess {
                     return None;
                 }
                 let b = &h.boxes[(s * m + q) * 5..(s * m + q + 1) * 5];
-                let params = BoxParams::from_array([0, 1, 2, 3, 4].map(|i| f64::from(b[i])));
-                let bb = params.to_metres(&self.roi);
+                let raw = [0, 1, 2, 3, 4].map(|i| f64::from(b[i]));
+                let bb = if self.config.reference_boxes {
+                    reference_box(raw, &self.roi)
+                } else {
+                    BoxParams::from_array(raw).to_metres(&self.roi)
+                };
                 Some(Object {
                     class: names[class].clone(),
                     center: bb.center,
@@ -253,4 +261,29 @@ impl PostProcess {
             })
             .collect()
     }
+}
+
+/// A box of the STSU reference code's object head as a metric [`geom::BevBox`].
+///
+/// The reference predicts `[u, w, long, short, angle]`: the centre `u` across and
+/// `w = 1 - v` (its box frame counts depth from the near edge), both sides in normalised
+/// units and the angle of the long side in `(0, pi)` in that normalised frame. Its
+/// `PostProcess` takes the long side as `(cos a L, |sin a| L)` and the short side as
+/// `(-sgn(cos a) sin a S, |cos a| S)` in `(u, w)` units, which are 50 m and 49 m: a
+/// rectangle in normalised units, a parallelogram (sheared by at most 2 %) in metres. The
+/// scene's box has its centre, the metric lengths of both side vectors and the metric
+/// heading of the long side; its corners differ from the reference's by that shear only.
+pub fn reference_box([u, w, long, short, angle]: [f64; 5], roi: &Roi) -> geom::BevBox {
+    let [sx, sz] = roi.size();
+    let (sin, cos) = angle.sin_cos();
+    let long_v = [cos * long * sx, (sin * long).abs() * sz];
+    let short_v = [-cos.signum() * sin * short * sx, (cos * short).abs() * sz];
+    let length = long_v[0].hypot(long_v[1]);
+    let width = short_v[0].hypot(short_v[1]);
+    geom::BevBox::new(
+        roi.to_metres([u, 1.0 - w]),
+        length,
+        width,
+        long_v[1].atan2(long_v[0]),
+    )
 }

@@ -211,7 +211,8 @@ pub fn load_resnet_from<S: ModuleStore>(
 }
 
 /// Loads a torchvision checkpoint of the right family into `model`'s backbone
-/// ([`load_mobilenet_v2`] or [`load_resnet`]).
+/// ([`load_mobilenet_v2`] or [`load_resnet`]), or for Xception-65 the reference code's
+/// DeepLab checkpoint (`deeplab.pth`, [`crate::import::import_deeplab`]).
 ///
 /// # Errors
 /// As those.
@@ -219,6 +220,27 @@ pub fn load_backbone(model: &mut Stsu, path: &Path) -> Result<LoadReport, Pretra
     match &mut model.backbone {
         Backbone::MobileNetV2(n) => load_mobilenet_v2(n, path),
         Backbone::ResNet(n) => load_resnet(n, path),
+        Backbone::Xception65(_) => {
+            let report = crate::import::import_deeplab(model, path).map_err(|e| match e {
+                crate::import::ImportError::Incomplete {
+                    path,
+                    missing,
+                    unused,
+                } => PretrainedError::Mismatch {
+                    path,
+                    problems: missing
+                        .into_iter()
+                        .map(|k| format!("missing from the file: {k}"))
+                        .chain(unused.into_iter().map(|k| format!("not in the model: {k}")))
+                        .collect(),
+                },
+                other => read_error(path, other),
+            })?;
+            Ok(LoadReport {
+                applied: report.loaded,
+                skipped: report.skipped.into_iter().map(|(k, _)| k).collect(),
+            })
+        }
     }
 }
 

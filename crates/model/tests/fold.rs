@@ -83,6 +83,9 @@ fn check(cfg: &StsuConfig, what: &str) {
             };
             assert!(stem.folded && stem.conv.bias.is_some(), "{what}");
         }
+        Backbone::Xception65(x) => {
+            assert!(x.conv1.folded && x.conv1.conv.bias.is_some(), "{what}");
+        }
     }
     let fast = folded.forward(input.clone());
     for ((name, a), (_, b)) in outputs(&plain).into_iter().zip(outputs(&fast)) {
@@ -117,6 +120,14 @@ fn folded_resnet_bottleneck_os8_equals_unfolded() {
         ..StsuConfig::tiny()
     };
     check(&cfg, "ResNet bottleneck, OS 8");
+}
+
+#[test]
+fn folded_reference_layout_equals_unfolded() {
+    check(
+        &crate::common::tiny_reference(),
+        "the stsu-reference layout, narrowed (Xception-65, separable ASPP)",
+    );
 }
 
 #[test]

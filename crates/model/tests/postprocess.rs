@@ -90,6 +90,7 @@ fn network_output_gives_valid_scenes_within_thresholds() {
 fn hand_output(dev: &Device) -> StsuOutput {
     let lanes = LaneOutput {
         logits: Tensor::from_floats([[[0.0, 10.0], [10.0, 0.0]]], dev),
+        endpoints: None,
         control: Tensor::from_floats(
             [[
                 [[0.5, 0.5], [0.5, 0.25], [0.6, 0.0]],

@@ -412,6 +412,7 @@ fn to_output(outs: Vec<HostArray>, device: &Device) -> Result<StsuOutput, OrtErr
     Ok(StsuOutput {
         lanes: LaneOutput {
             logits,
+            endpoints: None,
             control,
             assoc_features,
             assoc_logits,

@@ -214,7 +214,7 @@ pub fn export(
         ),
     ];
     let docs = [
-        "centerline detection logits (0: no lane, 1: lane)",
+        "centerline detection logits (softmax entry 1: lane)",
         "Bezier control points (u, v), normalised BEV, start first",
         "association features",
         "association logits: [b, i, j] = lane j follows lane i",
@@ -366,7 +366,41 @@ impl Emitter {
         match b {
             Backbone::ResNet(n) => self.resnet(x, n),
             Backbone::MobileNetV2(n) => self.mobilenet(x, n),
+            Backbone::Xception65(n) => self.xception(x, n),
         }
+    }
+
+    fn separable(
+        &mut self,
+        x: &Val,
+        s: &model::backbone::SeparableConv,
+        path: &str,
+    ) -> Result<Val, ExportError> {
+        let x = if s.relu_first { self.relu(x) } else { x.clone() };
+        let y = self.conv_bn_act(&x, &s.depthwise, &format!("{path}.depthwise"))?;
+        self.conv_bn_act(&y, &s.pointwise, &format!("{path}.pointwise"))
+    }
+
+    fn xception(&mut self, x: &Val, n: &model::backbone::Xception65) -> Result<Val, ExportError> {
+        let p = "backbone";
+        let y = self.conv_bn_act(x, &n.conv1, &format!("{p}.conv1"))?;
+        let mut y = self.conv_bn_act(&y, &n.conv2, &format!("{p}.conv2"))?;
+        for (i, block) in n.blocks.iter().enumerate() {
+            let path = format!("{p}.blocks.{i}");
+            let mut r = y.clone();
+            for (k, sep) in block.sep.iter().enumerate() {
+                r = self.separable(&r, sep, &format!("{path}.sep.{k}"))?;
+            }
+            y = match (&block.shortcut, block.identity) {
+                (Some(c), _) => {
+                    let s = self.conv_bn_act(&y, c, &format!("{path}.shortcut"))?;
+                    self.g.binary("Add", &r, &s)
+                }
+                (None, true) => self.g.binary("Add", &r, &y),
+                (None, false) => r,
+            };
+        }
+        Ok(y)
     }
 
     fn max_pool(&mut self, x: &Val, p: &MaxPool2d, path: &str) -> Result<Val, ExportError> {
@@ -489,6 +523,9 @@ impl Emitter {
         for (i, atrous) in a.atrous.iter().enumerate() {
             branches.push(self.conv_bn_act(x, atrous, &format!("{p}.atrous.{i}"))?);
         }
+        for (i, sep) in a.separable_atrous.iter().enumerate() {
+            branches.push(self.separable(x, sep, &format!("{p}.separable_atrous.{i}"))?);
+        }
         let refs: Vec<&Val> = branches.iter().collect();
         let cat = self.g.concat(&refs, 1);
 
@@ -513,15 +550,21 @@ impl Emitter {
                 .flat_map(|o| weight[o * cin + from..o * cin + to].iter().copied())
                 .collect()
         };
+        // The pooled branch's columns come first or last, as the model concatenates it.
+        let (spatial_cols, pooled_cols) = if a.pooling_first {
+            (columns(pooled_c, cin), columns(0, pooled_c))
+        } else {
+            (columns(0, spatial), columns(spatial, cin))
+        };
         let ws = self.g.weight(
             &format!("{path}.weight[spatial]"),
             &[cout, spatial, 1, 1],
-            columns(0, spatial),
+            spatial_cols,
         );
         let wp = self.g.weight(
             &format!("{path}.weight[pooled]"),
             &[cout, pooled_c, 1, 1],
-            columns(spatial, cin),
+            pooled_cols,
         );
         let b = bias.map(|b| self.g.weight(&format!("{path}.bias"), &[cout], b));
         let y = self
@@ -603,6 +646,19 @@ impl Emitter {
         let fy = col(g, 1, sy);
         let cx = col(g, 2, sx);
         let cy = col(g, 3, sy);
+        let cam = match pe.fixed_camera_height {
+            // [B, 1, 1] of the fixed height: 0 * fx + h keeps the batch axis.
+            Some(v) => {
+                let zero = g.scalar(0.0);
+                let z = g.binary("Mul", &fx, &zero);
+                let hv = g.scalar(v as f32);
+                g.binary("Add", &z, &hv)
+            }
+            None => g.reshape(height, &[-1, 1, 1]),
+        };
+        if pe.cumulative {
+            return cumulative_bev(g, pe, [h, w], &fx, &cx, &cy, &cam);
+        }
         let rows: Vec<f32> = (0..h).map(|v| v as f32).collect();
         let cols: Vec<f32> = (0..w).map(|v| v as f32).collect();
         let rows = g.constant("position.rows", &[1, h, 1], &rows);
@@ -615,7 +671,6 @@ impl Emitter {
         let below = g.binary("Greater", &down, &zero);
         let one = g.scalar(1.0);
         let safe = g.select(&below, &down, &one);
-        let cam = g.reshape(height, &[-1, 1, 1]);
         let z = g.binary("Div", &cam, &safe);
         let z_limit = g.scalar(pe.z_limit as f32);
         let z = g.binary("Min", &z, &z_limit); // [B, h, 1]
@@ -877,6 +932,82 @@ impl Emitter {
         let angle = self.g.binary("Mul", &angle, &pi);
         Ok((logits, self.g.concat(&[&bbox, &angle], 2)))
     }
+}
+
+/// The reference code's cumulative BEV encoding, the same operations as
+/// `PositionEncoding`'s (`model::position`, `ReferenceSplit`); the sums over rows and
+/// columns are products with constant triangular matrices of ones.
+fn cumulative_bev(
+    g: &mut Graph,
+    pe: &PositionEncoding,
+    [h, w]: [usize; 2],
+    fx: &Val,
+    cx: &Val,
+    cy: &Val,
+    cam: &Val,
+) -> Val {
+    let f = pe.bev_channels / 2;
+    let rows: Vec<f32> = (0..h).map(|v| v as f32).collect();
+    let cols: Vec<f32> = (0..w).map(|v| v as f32).collect();
+    let rows = g.constant("position.rows", &[1, h, 1], &rows);
+    let cols = g.constant("position.cols", &[1, 1, w], &cols);
+    let num = g.binary("Mul", cam, fx);
+    let den = g.binary("Sub", &rows, cy);
+    let tenth = g.scalar(0.1);
+    let den = g.binary("Add", &den, &tenth);
+    let z = g.binary("Div", &num, &den); // [B, h, 1]
+    let zc = g.binary("Mul", &z, &cols);
+    let cz = g.binary("Mul", cx, &z);
+    let x = g.binary("Sub", &zc, &cz);
+    let x = g.binary("Div", &x, fx); // [B, h, w]
+    let zero = g.scalar(0.0);
+    let zl = g.scalar(pe.z_limit as f32);
+    let neg = g.binary("Less", &z, &zero);
+    let far = g.binary("Greater", &z, &zl);
+    let removed = g.binary("Or", &neg, &far); // [B, h, 1]
+    let one = g.scalar(1.0);
+    let two = g.scalar(2.0);
+    let a = g.clip(&z, -pe.z_limit as f32, pe.z_limit as f32);
+    let a = g.binary("Div", &a, &zl);
+    let a = g.binary("Add", &a, &two);
+    let a = g.select(&removed, &one, &a);
+    let a = g.unary("Log", &a); // [B, h, 1]
+    let xl = g.scalar(pe.x_limit as f32);
+    let c = g.clip(&x, -pe.x_limit as f32, pe.x_limit as f32);
+    let c = g.binary("Div", &c, &xl);
+    let c = g.binary("Add", &c, &two);
+    let c = g.select(&removed, &one, &c);
+    let c = g.unary("Log", &c); // [B, h, w]
+    // down[r] = sum over r' >= r of a[r']: U a with U[r, r'] = 1 for r' >= r.
+    let upper: Vec<f32> = (0..h)
+        .flat_map(|r| (0..h).map(move |q| if q >= r { 1.0 } else { 0.0 }))
+        .collect();
+    let upper = g.constant("position.suffix_sum", &[h, h], &upper);
+    let down = g.matmul(&upper, &a); // [B, h, 1]
+    let first = g.slice(&down, 1, 0, 1);
+    let eps = g.scalar(1e-6);
+    let first = g.binary("Add", &first, &eps);
+    let down = g.binary("Div", &down, &first);
+    // across[c] = sum over c' <= c of b[c']: b L with L[c', c] = 1 for c' <= c.
+    let lower: Vec<f32> = (0..w)
+        .flat_map(|q| (0..w).map(move |col| if q <= col { 1.0 } else { 0.0 }))
+        .collect();
+    let lower = g.constant("position.prefix_sum", &[w, w], &lower);
+    let across = g.matmul(&c, &lower); // [B, h, w]
+    let last = g.slice(&across, 2, w - 1, w);
+    let last = g.binary("Add", &last, &eps);
+    let across = g.binary("Div", &across, &last);
+    let full = g.shape_of(&across);
+    let down = g.expand(&down, &full, across.shape.clone());
+    let removed = g.expand(&removed, &full, across.shape.clone());
+    let down = g.select(&removed, &one, &down);
+    let across = g.select(&removed, &one, &across);
+    let two_pi = g.scalar((2.0 * PI) as f32);
+    let t_z = g.binary("Mul", &down, &two_pi);
+    let t_x = g.binary("Mul", &across, &two_pi);
+    let ez = sine_encode(g, &t_z, f, pe.temperature);
+    let ex = sine_encode(g, &t_x, f, pe.temperature);
+    g.concat(&[&ez, &ex], 1)
 }
 
 /// The model's sine encoding of `t [B, h, w]` into `[B, f, h, w]`: channel `2k` is

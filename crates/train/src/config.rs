@@ -414,7 +414,8 @@ impl TrainConfig {
                 model::backbone::BackboneConfig::MobileNetV2(_) => {
                     Some(PathBuf::from(DEFAULT_PRETRAINED))
                 }
-                model::backbone::BackboneConfig::ResNet(_) => None,
+                model::backbone::BackboneConfig::ResNet(_)
+                | model::backbone::BackboneConfig::Xception65(_) => None,
             },
         };
         let cfg = TrainConfig {
@@ -460,6 +461,15 @@ impl TrainConfig {
             return err("batch_size", "must be at least 1".into());
         }
         workers_fit(self.workers, self.batch_size).or_else(|m| err("workers", m))?;
+        if self.model.lane_head.num_logits != 2 {
+            return err(
+                "model.lane_head.num_logits",
+                format!(
+                    "training uses 2 lane logits (no lane, lane); {} is the layout of imported reference models",
+                    self.model.lane_head.num_logits
+                ),
+            );
+        }
         let backbone_lr = self.optimizer.backbone_lr;
         if !(backbone_lr.is_finite() && backbone_lr >= 0.0) {
             return err(

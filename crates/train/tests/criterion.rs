@@ -116,6 +116,7 @@ impl LayerTensors {
         (
             LaneOutput {
                 logits: self.lane_logits.clone(),
+                endpoints: None,
                 control: self.control.clone(),
                 assoc_features: Tensor::zeros([b, n, 4], &device),
                 assoc_logits: self.assoc.clone(),

@@ -61,6 +61,7 @@ impl Outputs {
         );
         let lanes = LaneOutput {
             logits: Tensor::from_data(logits, device),
+            endpoints: None,
             control: Tensor::from_data(control, device),
             assoc_features: Tensor::zeros([b, n, 4], device),
             assoc_logits: Tensor::zeros([b, n, n], device),

@@ -1,4 +1,5 @@
-//! Image backbones: ResNet-18/34/50 and MobileNetV2, dilated to output stride 16 or 8.
+//! Image backbones: ResNet-18/34/50, MobileNetV2 and Xception-65, dilated to output stride
+//! 16 or 8.
 //!
 //! Every backbone returns [`BackboneFeatures`]: the stride-4 low-level map (what a
 //! DeepLab v3+ decoder or the refinement net takes as a skip connection) and the deep map
@@ -29,6 +30,7 @@ mod downsample;
 mod inverted_residual;
 mod mobilenet_v2;
 mod resnet;
+mod xception;
 
 pub use basic_block::{BasicBlock, BasicBlockConfig};
 pub use bottleneck::{Bottleneck, BottleneckConfig};
@@ -37,6 +39,10 @@ pub use downsample::{Downsample, DownsampleConfig};
 pub use inverted_residual::{InvertedResidual, InvertedResidualConfig};
 pub use mobilenet_v2::{MobileNetLayer, MobileNetV2, MobileNetV2Config};
 pub use resnet::{BlockKind, ResBlock, ResNet, ResNetConfig};
+pub use xception::{
+    NUM_BLOCKS as XCEPTION65_BLOCKS, SeparableConv, Shortcut, Xception65, Xception65Config,
+    XceptionBlock,
+};
 
 use burn::prelude::*;
 
@@ -56,6 +62,9 @@ pub enum BackboneConfig {
     ResNet(ResNetConfig),
     /// MobileNetV2 (inverted residuals; width 1.0 is torchvision's).
     MobileNetV2(MobileNetV2Config),
+    /// Xception-65 (the paper's and the reference code's backbone; its parameter names
+    /// are in [`Xception65`]'s module docs).
+    Xception65(Xception65Config),
 }
 
 impl BackboneConfig {
@@ -64,15 +73,18 @@ impl BackboneConfig {
         match self {
             BackboneConfig::ResNet(c) => c.out_channels(),
             BackboneConfig::MobileNetV2(c) => c.out_channels(),
+            BackboneConfig::Xception65(c) => c.out_channels(),
         }
     }
 
     /// How many leading layers [`Backbone::freeze_leading`] can freeze: MobileNetV2's 18
-    /// `features` (the stem and 17 blocks), ResNet's 5 stages (the stem and `layer1..4`).
+    /// `features` (the stem and 17 blocks), ResNet's 5 stages (the stem and `layer1..4`),
+    /// Xception-65's 23 (the two stem convolutions and 21 blocks).
     pub fn num_layers(&self) -> usize {
         match self {
             BackboneConfig::ResNet(_) => resnet::NUM_STAGES,
             BackboneConfig::MobileNetV2(_) => mobilenet_v2::NUM_FEATURES,
+            BackboneConfig::Xception65(_) => xception::NUM_LAYERS,
         }
     }
 
@@ -81,6 +93,7 @@ impl BackboneConfig {
         match self {
             BackboneConfig::ResNet(c) => c.low_level_channels(),
             BackboneConfig::MobileNetV2(c) => c.low_level_channels(),
+            BackboneConfig::Xception65(c) => c.low_level_channels(),
         }
     }
 
@@ -89,6 +102,7 @@ impl BackboneConfig {
         match self {
             BackboneConfig::ResNet(c) => c.output_stride,
             BackboneConfig::MobileNetV2(c) => c.output_stride,
+            BackboneConfig::Xception65(c) => c.output_stride,
         }
     }
 
@@ -100,6 +114,7 @@ impl BackboneConfig {
         match self {
             BackboneConfig::ResNet(c) => Backbone::ResNet(c.init(device)),
             BackboneConfig::MobileNetV2(c) => Backbone::MobileNetV2(c.init(device)),
+            BackboneConfig::Xception65(c) => Backbone::Xception65(c.init(device)),
         }
     }
 }
@@ -113,6 +128,8 @@ pub enum Backbone {
     ResNet(ResNet),
     /// MobileNetV2.
     MobileNetV2(MobileNetV2),
+    /// Xception-65.
+    Xception65(Xception65),
 }
 
 impl Backbone {
@@ -123,6 +140,7 @@ impl Backbone {
         match self {
             Backbone::ResNet(n) => n.forward(x),
             Backbone::MobileNetV2(n) => n.forward(x),
+            Backbone::Xception65(n) => n.forward(x),
         }
     }
 
@@ -142,6 +160,7 @@ impl Backbone {
                     .collect();
                 Backbone::MobileNetV2(net)
             }
+            Backbone::Xception65(net) => Backbone::Xception65(net.freeze_leading(n)),
         }
     }
 
@@ -151,6 +170,7 @@ impl Backbone {
         match self {
             Backbone::ResNet(n) => Backbone::ResNet(n.fold_batch_norm()),
             Backbone::MobileNetV2(n) => Backbone::MobileNetV2(n.fold_batch_norm()),
+            Backbone::Xception65(n) => Backbone::Xception65(n.fold_batch_norm()),
         }
     }
 }

@@ -3,7 +3,7 @@
 use burn::nn::{Dropout, DropoutConfig};
 use burn::prelude::*;
 
-use crate::backbone::{ConvBnAct, ConvBnActConfig};
+use crate::backbone::{ConvBnAct, ConvBnActConfig, SeparableConv};
 
 /// Configuration of an [`Aspp`].
 #[derive(Config, Debug)]
@@ -18,11 +18,19 @@ pub struct AsppConfig {
     /// Dropout after the projection (0.1 as the reference code's ASPP; torchvision 0.5).
     #[config(default = 0.1)]
     pub dropout: f64,
+    /// The STSU reference code's ASPP (DeepLab v3+'s): the three atrous branches are
+    /// separable convolutions (depthwise 3x3 + BN + ReLU, pointwise 1x1 + BN + ReLU) and
+    /// the pooling branch comes first in the concatenation. Off: plain 3x3 branches, the
+    /// pooling branch last (torchvision's order).
+    #[config(default = false)]
+    pub separable: bool,
 }
 
 /// Five parallel branches over the backbone map (1x1; three atrous 3x3; global average
 /// pooling + 1x1, broadcast back), each conv + BN + ReLU, concatenated and projected by
-/// 1x1 + BN + ReLU, then dropout.
+/// 1x1 + BN + ReLU, then dropout. With [`AsppConfig::separable`] the atrous branches are
+/// [`SeparableConv`]s (in `separable_atrous`, `atrous` empty) and the pooling branch is
+/// concatenated first.
 ///
 /// The pooling branch normalises one value per channel and sample: in training mode it
 /// needs a batch of at least two (as torchvision's DeepLab).
@@ -30,8 +38,12 @@ pub struct AsppConfig {
 pub struct Aspp {
     /// The 1x1 branch.
     pub conv1x1: ConvBnAct,
-    /// The three atrous 3x3 branches.
+    /// The three atrous 3x3 branches (empty when separable).
     pub atrous: Vec<ConvBnAct>,
+    /// The three separable atrous branches (empty unless separable).
+    pub separable_atrous: Vec<SeparableConv>,
+    /// The pooling branch is the first of the concatenation (else the last).
+    pub pooling_first: bool,
     /// The image pooling branch (1x1 after global average pooling).
     pub pooling: ConvBnAct,
     /// 1x1 projection of the concatenated branches.
@@ -45,9 +57,15 @@ impl AsppConfig {
     pub fn init(&self, in_channels: usize, output_stride: usize, device: &Device) -> Aspp {
         let scale = if output_stride == 8 { 2 } else { 1 };
         let c = self.channels;
-        Aspp {
-            conv1x1: ConvBnActConfig::new(in_channels, c, 1).init(device),
-            atrous: self
+        let (atrous, separable_atrous) = if self.separable {
+            let sep = self
+                .rates
+                .iter()
+                .map(|&r| SeparableConv::new([in_channels, c], 1, r * scale, false, device))
+                .collect();
+            (Vec::new(), sep)
+        } else {
+            let plain = self
                 .rates
                 .iter()
                 .map(|&r| {
@@ -55,7 +73,14 @@ impl AsppConfig {
                         .with_dilation(r * scale)
                         .init(device)
                 })
-                .collect(),
+                .collect();
+            (plain, Vec::new())
+        };
+        Aspp {
+            conv1x1: ConvBnActConfig::new(in_channels, c, 1).init(device),
+            atrous,
+            separable_atrous,
+            pooling_first: self.separable,
             pooling: ConvBnActConfig::new(in_channels, c, 1).init(device),
             project: ConvBnActConfig::new(5 * c, c, 1).init(device),
             dropout: DropoutConfig::new(self.dropout).init(),
@@ -72,9 +97,17 @@ impl Aspp {
         let pooled = x.clone().mean_dim(3).mean_dim(2);
         let pooled = self.pooling.forward(pooled);
         let c = pooled.dims()[1];
-        let mut branches = vec![self.conv1x1.forward(x.clone())];
+        let pooled = pooled.expand([b, c, h, w]);
+        let mut branches = Vec::with_capacity(5);
+        if self.pooling_first {
+            branches.push(pooled.clone());
+        }
+        branches.push(self.conv1x1.forward(x.clone()));
         branches.extend(self.atrous.iter().map(|a| a.forward(x.clone())));
-        branches.push(pooled.expand([b, c, h, w]));
+        branches.extend(self.separable_atrous.iter().map(|a| a.forward(x.clone())));
+        if !self.pooling_first {
+            branches.push(pooled);
+        }
         let y = self.project.forward(Tensor::cat(branches, 1));
         self.dropout.forward(y)
     }
@@ -88,6 +121,12 @@ impl Aspp {
                 .into_iter()
                 .map(ConvBnAct::fold_batch_norm)
                 .collect(),
+            separable_atrous: self
+                .separable_atrous
+                .into_iter()
+                .map(SeparableConv::fold_batch_norm)
+                .collect(),
+            pooling_first: self.pooling_first,
             pooling: self.pooling.fold_batch_norm(),
             project: self.project.fold_batch_norm(),
             dropout: self.dropout,

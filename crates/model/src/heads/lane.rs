@@ -34,6 +34,15 @@ pub struct LaneHeadConfig {
     /// Layers of the association classifier (reference: 2).
     #[config(default = 2)]
     pub classifier_layers: usize,
+    /// Detection logits per query: 2 (ours: "no lane", "lane") or 3 (the reference code's
+    /// DETR layout for one class: an unused class 0, "lane" 1, "no object" 2). Either way
+    /// the lane probability is the softmax's entry 1.
+    #[config(default = 2)]
+    pub num_logits: usize,
+    /// The reference code's endpoint head: an MLP (as the detection MLP) + sigmoid to the
+    /// two end points `(u, v)` of each centerline. Off in our presets (no loss uses it).
+    #[config(default = false)]
+    pub endpoints: bool,
 }
 
 /// The four lane heads over the decoder output of the centerline queries.
@@ -60,6 +69,8 @@ pub struct LaneHead {
     pub assoc_embed: Mlp,
     /// Pairwise association classifier (`2 delta -> 1`).
     pub assoc_classifier: Mlp,
+    /// End point MLP (4 outputs before the sigmoid), when configured.
+    pub endpoint_embed: Option<Mlp>,
     /// `R`.
     pub num_control_points: usize,
 }
@@ -68,7 +79,8 @@ impl LaneHeadConfig {
     /// Builds the heads for decoder tokens of width `d_model`.
     pub fn init(&self, d_model: usize, device: &Device) -> LaneHead {
         LaneHead {
-            class_embed: MlpConfig::new(d_model, self.hidden, 2, self.num_layers).init(device),
+            class_embed: MlpConfig::new(d_model, self.hidden, self.num_logits, self.num_layers)
+                .init(device),
             control_embed: MlpConfig::new(
                 d_model,
                 self.hidden,
@@ -90,6 +102,9 @@ impl LaneHeadConfig {
                 self.classifier_layers,
             )
             .init(device),
+            endpoint_embed: self
+                .endpoints
+                .then(|| MlpConfig::new(d_model, self.hidden, 4, self.num_layers).init(device)),
             num_control_points: self.num_control_points,
         }
     }
@@ -98,8 +113,9 @@ impl LaneHeadConfig {
 impl LaneHead {
     /// # Shapes
     /// - `hs`: `[B, N, d_model]` (decoder output of the centerline queries)
-    /// - returns logits `[B, N, 2]`, control `[B, N, R, 2]`, assoc_features
-    ///   `[B, N, delta]`, assoc_logits `[B, N, N]`
+    /// - returns logits `[B, N, num_logits]`, control `[B, N, R, 2]`, endpoints
+    ///   `[B, N, 2, 2]` (when configured), assoc_features `[B, N, delta]`, assoc_logits
+    ///   `[B, N, N]`
     pub fn forward(&self, hs: Tensor<3>) -> LaneOutput {
         let [b, n, _] = hs.dims();
         let logits = self.class_embed.forward(hs.clone());
@@ -109,11 +125,16 @@ impl LaneHead {
             self.num_control_points,
             2,
         ]);
+        let endpoints = self
+            .endpoint_embed
+            .as_ref()
+            .map(|m| sigmoid(m.forward(hs.clone())).reshape([b, n, 2, 2]));
         let assoc_features = self.assoc_embed.forward(hs);
         let assoc_logits = self.associate(assoc_features.clone());
         LaneOutput {
             logits,
             control,
+            endpoints,
             assoc_features,
             assoc_logits,
         }

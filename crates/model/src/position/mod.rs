@@ -27,6 +27,18 @@
 //!   cumulative sum of it, so that a pixel's encoding depends on its ground point only.
 //! - **Split** ([`PositionEncodingKind::Split`], the paper's model): the first half of the
 //!   channels carries the image encoding, the second half the BEV encoding.
+//! - **Reference split** ([`PositionEncodingKind::ReferenceSplit`]): the split encoding as
+//!   the STSU reference code computes it (`split_pe` with `abs_bev`), for its published
+//!   weights (docs/model.md §4.3). The image half is DETR's, as above; the BEV half encodes
+//!   cumulative sums rather than ground positions. With `f = fx`, `cx`, `cy` scaled to the
+//!   feature map, feature cell `(row, col)` has the depth `z = h f / (row - cy + 0.1)` and
+//!   `x = z (col - cx) / f` (`fx` for both axes, as the reference). A cell with `z < 0` or
+//!   `z > z_limit` is "removed". Otherwise `a = ln(2 + clamp(z, ±z_limit) / z_limit)` and
+//!   `b = ln(2 + clamp(x, ±x_limit) / x_limit)`, removed cells `a = b = 0`. The depth
+//!   coordinate is the sum of `a` from the row down to the bottom row over that sum from
+//!   the top row (`(S + 1e-6)` as the reference divides); the lateral one the sum of `b`
+//!   from the left edge to the column over the row's whole sum. Removed cells get 1 for
+//!   both. Both are scaled by `2 pi` and sine-encoded.
 
 mod sine;
 
@@ -50,6 +62,9 @@ pub enum PositionEncodingKind {
     Bev,
     /// Half the channels image, half BEV (the paper's split encoding).
     Split,
+    /// The split encoding as the STSU reference code computes it (see the
+    /// [module docs](self)), for its published weights.
+    ReferenceSplit,
 }
 
 /// Configuration of a [`PositionEncoding`].
@@ -70,6 +85,10 @@ pub struct PositionEncodingConfig {
     /// BEV: depths are clamped to `(0, z_limit]` metres (reference: 50).
     #[config(default = 50.0)]
     pub z_limit: f64,
+    /// BEV: use this camera height (metres) whatever the input says. The reference code
+    /// assumes 1.7 m for every camera, so its weights expect the encoding of 1.7 m.
+    #[config(default = "None")]
+    pub fixed_camera_height: Option<f64>,
 }
 
 impl PositionEncodingConfig {
@@ -88,7 +107,9 @@ impl PositionEncodingConfig {
         let (image, bev) = match self.kind {
             PositionEncodingKind::Image => (d_model, 0),
             PositionEncodingKind::Bev => (0, d_model),
-            PositionEncodingKind::Split => (d_model / 2, d_model / 2),
+            PositionEncodingKind::Split | PositionEncodingKind::ReferenceSplit => {
+                (d_model / 2, d_model / 2)
+            }
         };
         PositionEncoding {
             image_channels: image,
@@ -97,6 +118,8 @@ impl PositionEncodingConfig {
             temperature: self.temperature,
             x_limit: self.x_limit,
             z_limit: self.z_limit,
+            cumulative: self.kind == PositionEncodingKind::ReferenceSplit,
+            fixed_camera_height: self.fixed_camera_height,
         }
     }
 
@@ -104,7 +127,7 @@ impl PositionEncodingConfig {
     pub fn channel_multiple(&self) -> usize {
         match self.kind {
             PositionEncodingKind::Image | PositionEncodingKind::Bev => 4,
-            PositionEncodingKind::Split => 8,
+            PositionEncodingKind::Split | PositionEncodingKind::ReferenceSplit => 8,
         }
     }
 }
@@ -124,6 +147,10 @@ pub struct PositionEncoding {
     pub x_limit: f64,
     /// BEV depth clamp (metres).
     pub z_limit: f64,
+    /// BEV: the reference code's cumulative encoding ([`PositionEncodingKind::ReferenceSplit`]).
+    pub cumulative: bool,
+    /// BEV: the camera height used for every sample, when set.
+    pub fixed_camera_height: Option<f64>,
 }
 
 impl PositionEncoding {
@@ -192,9 +219,23 @@ impl PositionEncoding {
         let f = self.bev_channels / 2;
         let [b, _] = intrinsics.dims();
         let device = intrinsics.device();
+        let camera_height = match self.fixed_camera_height {
+            Some(v) => Tensor::<1>::full([b], v, &device),
+            None => camera_height,
+        };
         let (sx, sy) = (w as f64 / img_w as f64, h as f64 / img_h as f64);
         let col = |i: usize| intrinsics.clone().narrow(1, i, 1).reshape([b, 1, 1]);
         let (fx, fy, cx, cy) = (col(0) * sx, col(1) * sy, col(2) * sx, col(3) * sy);
+        if self.cumulative {
+            let (t_z, t_x) = self.cumulative_bev([h, w], fx, cx, cy, camera_height);
+            return Tensor::cat(
+                vec![
+                    sine_encode(t_z, f, self.temperature),
+                    sine_encode(t_x, f, self.temperature),
+                ],
+                1,
+            );
+        }
         let rows = Tensor::<1, Int>::arange(0..h as i64, &device)
             .float()
             .reshape([1, h, 1]);
@@ -224,6 +265,54 @@ impl PositionEncoding {
                 sine_encode(t_x * (2.0 * PI), f, self.temperature),
             ],
             1,
+        )
+    }
+
+    /// The reference code's cumulative BEV coordinates, already times `2 pi` (see the
+    /// [module docs](self)).
+    ///
+    /// # Shapes
+    /// - `fx`, `cx`, `cy`: `[B, 1, 1]` at the feature map's scale; `camera_height`: `[B]`
+    /// - returns the depth and the lateral coordinate, `[B, H, W]` each
+    fn cumulative_bev(
+        &self,
+        [h, w]: [usize; 2],
+        fx: Tensor<3>,
+        cx: Tensor<3>,
+        cy: Tensor<3>,
+        camera_height: Tensor<1>,
+    ) -> (Tensor<3>, Tensor<3>) {
+        let [b, _, _] = fx.dims();
+        let device = fx.device();
+        let rows = Tensor::<1, Int>::arange(0..h as i64, &device)
+            .float()
+            .reshape([1, h, 1]);
+        let cols = Tensor::<1, Int>::arange(0..w as i64, &device)
+            .float()
+            .reshape([1, 1, w]);
+        let z = camera_height.reshape([b, 1, 1]) * fx.clone() / (rows - cy + 0.1); // [B, H, 1]
+        let x = (z.clone() * cols - cx * z.clone()) / fx; // [B, H, W]
+        let removed = z
+            .clone()
+            .lower_elem(0.0)
+            .bool_or(z.clone().greater_elem(self.z_limit))
+            .expand([b, h, w]);
+        let a = (z.clamp(-self.z_limit, self.z_limit) / self.z_limit + 2.0)
+            .expand([b, h, w])
+            .mask_fill(removed.clone(), 1.0)
+            .log();
+        let c = (x.clamp(-self.x_limit, self.x_limit) / self.x_limit + 2.0)
+            .mask_fill(removed.clone(), 1.0)
+            .log();
+        let eps = 1e-6;
+        let down = a.flip([1]).cumsum(1).flip([1]);
+        let down = down.clone() / (down.narrow(1, 0, 1) + eps);
+        let across = c.cumsum(2);
+        let across = across.clone() / (across.narrow(2, w - 1, 1) + eps);
+        let scale = 2.0 * PI;
+        (
+            down.mask_fill(removed.clone(), 1.0) * scale,
+            across.mask_fill(removed, 1.0) * scale,
         )
     }
 }

@@ -1,0 +1,95 @@
+//! `bevgraph import stsu`: a checkpoint of the STSU reference code as a bevgraph
+//! checkpoint (`model::import`).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use burn::prelude::*;
+use clap::{Args, Subcommand};
+
+pub const EXAMPLES: &str = "\
+Examples:
+  bevgraph import stsu transformer.pth --out models/stsu
+  bevgraph predict --checkpoint models/stsu --images CAM_FRONT.jpg --left-hand-traffic --out pred.jsonl --viz viz/
+  bevgraph export --checkpoint models/stsu --format onnx --out stsu.onnx
+
+transformer.pth is the nuScenes model the STSU authors publish (see README.md, \"Use the
+published STSU models\"); any checkpoint its train_tr.py writes imports the same way.
+The network is the `stsu-reference` preset: exactly the reference code's, with its input
+(800 x 448, OpenCV bilinear resize, x / 255 * 2 - 1), its fixed camera height of 1.7 m in
+the positional encoding, its eight nuScenes classes and its thresholds. The file is read
+without running any of its pickled code. Every key is accounted for: a parameter of the
+network with no tensor in the file refuses the import (--allow-partial accepts it and says
+what stays random), keys the network does not have are listed. The refinement decoder
+(coord_refiner) is not imported yet.";
+
+/// `bevgraph import ...`.
+#[derive(Debug, Subcommand)]
+pub enum ImportCommand {
+    /// A checkpoint of the STSU reference code (github.com/ybarancan/STSU: its
+    /// transformer.pth or any checkpoint its train_tr.py saves).
+    #[command(after_help = EXAMPLES)]
+    Stsu(StsuArgs),
+}
+
+/// Arguments of `bevgraph import stsu`.
+#[derive(Debug, Args)]
+pub struct StsuArgs {
+    /// The reference checkpoint (`torch.save` of a dict with `model`, zip or legacy format;
+    /// a bare state dict is accepted too).
+    #[arg(value_name = "FILE.pth")]
+    pub checkpoint: PathBuf,
+    /// The bevgraph checkpoint directory to write (config.json + model.bpk).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Accept a checkpoint that leaves parameters of the network unset (they stay at their
+    /// random initialisation; each is listed).
+    #[arg(long)]
+    pub allow_partial: bool,
+}
+
+pub fn run(cmd: &ImportCommand) -> Result<()> {
+    match cmd {
+        ImportCommand::Stsu(a) => run_stsu(a),
+    }
+}
+
+fn run_stsu(a: &StsuArgs) -> Result<()> {
+    let device = Device::flex();
+    let options = model::import::ImportOptions {
+        allow_partial: a.allow_partial,
+    };
+    let (net, config, report) = model::import::import_stsu(&a.checkpoint, options, &device)?;
+    model::checkpoint::save(&a.out, &net, &config)
+        .with_context(|| format!("writing the checkpoint {}", a.out.display()))?;
+    println!(
+        "imported {}: {} of the file's {} tensors set {} parameters of the stsu-reference network",
+        a.checkpoint.display(),
+        report.file_tensors - report.skipped.len() - report.not_imported.len() - report.unused.len(),
+        report.file_tensors,
+        report.loaded,
+    );
+    let twins = report
+        .skipped
+        .iter()
+        .filter(|(_, why)| why.starts_with("second copy"))
+        .count();
+    let counters = report.skipped.len() - twins;
+    println!(
+        "skipped: {twins} second copies of backbone tensors (backbone.backbone_net.*), {counters} batch-norm step counters"
+    );
+    if !report.not_imported.is_empty() {
+        println!(
+            "not imported: the refinement decoder ({} tensors, coord_refiner.*)",
+            report.not_imported.len()
+        );
+    }
+    for k in &report.unused {
+        println!("unused (not the reference network's): {k}");
+    }
+    for k in &report.missing {
+        println!("left random (--allow-partial): {k}");
+    }
+    println!("wrote {}", a.out.display());
+    Ok(())
+}

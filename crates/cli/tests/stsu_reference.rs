@@ -1,0 +1,338 @@
+//! `bevgraph import stsu`: the importer's mapping against the committed manifest of the
+//! reference state dict, bad checkpoints, and (ignored; run by
+//! scripts/stsu_reference_parity.sh) the parity with the reference code's own outputs.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use model::import::{Transform, parameter_shapes, plan, target_shape};
+use model::{SampleCamera, StsuConfig, StsuInput};
+use serde_json::Value;
+use testkit::Tool;
+
+use crate::common::{bevgraph, ok, s};
+
+/// The committed manifest: every key, dtype and shape of the reference network's state
+/// dict, written by scripts/stsu_reference_parity.sh from the reference code itself.
+fn manifest() -> Vec<(String, String, Vec<usize>)> {
+    let path = testkit::testdata("stsu-reference/state_dict.json");
+    let text = std::fs::read_to_string(&path).expect("manifest");
+    let v: Vec<Value> = serde_json::from_str(&text).expect("manifest JSON");
+    v.iter()
+        .map(|e| {
+            (
+                e["key"].as_str().expect("key").to_owned(),
+                e["dtype"].as_str().expect("dtype").to_owned(),
+                e["shape"]
+                    .as_array()
+                    .expect("shape")
+                    .iter()
+                    .map(|d| d.as_u64().expect("dim") as usize)
+                    .collect(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn manifest_maps_onto_every_parameter_once() {
+    let entries = manifest();
+    assert_eq!(entries.len(), 1900, "the reference state dict has 1900 keys");
+    let keys: Vec<&str> = entries.iter().map(|e| e.0.as_str()).collect();
+    let shapes: BTreeMap<&str, &Vec<usize>> = entries.iter().map(|e| (e.0.as_str(), &e.2)).collect();
+    let p = plan(&keys);
+    assert!(p.unused.is_empty(), "keys no rule maps: {:?}", p.unused);
+    let twins = p
+        .skipped
+        .iter()
+        .filter(|(k, why)| k.starts_with("backbone.backbone_net.") && why.starts_with("second copy"))
+        .count();
+    let counters = p
+        .skipped
+        .iter()
+        .filter(|(k, _)| k.ends_with("num_batches_tracked"))
+        .count();
+    assert_eq!(twins + counters, p.skipped.len());
+    assert_eq!(counters, 282, "int64 batch counters");
+    assert!(p.not_imported.iter().all(|k| k.starts_with("coord_refiner.")));
+    // Every parameter of the preset gets exactly one tensor, of its shape.
+    let dev = Device::flex();
+    let net = StsuConfig::stsu_reference().init(&dev);
+    let expected = parameter_shapes(&net);
+    let mut seen = BTreeMap::new();
+    for t in &p.targets {
+        let shape = target_shape(t.transform, shapes[t.source.as_str()]).expect("transform");
+        assert_eq!(
+            expected.get(&t.path),
+            Some(&shape),
+            "{} -> {} ({:?})",
+            t.source,
+            t.path,
+            t.transform
+        );
+        assert!(seen.insert(t.path.clone(), &t.source).is_none(), "{} set twice", t.path);
+        let dtype = &entries.iter().find(|e| e.0 == t.source).expect("entry").1;
+        assert_eq!(dtype, "float32", "{}", t.source);
+    }
+    let missing: Vec<&String> = expected.keys().filter(|k| !seen.contains_key(*k)).collect();
+    assert!(missing.is_empty(), "parameters no key sets: {missing:?}");
+    // The packed attention projections are cut into three.
+    let in_proj = p
+        .targets
+        .iter()
+        .filter(|t| matches!(t.transform, Transform::InProjWeight(_)))
+        .count();
+    assert_eq!(in_proj, 3 * (4 + 2 * 4), "q, k, v of 4 encoder and 8 decoder attentions");
+    // 56,322,005 parameters in the reference (docs/model.md §4): ours are those less the
+    // refinement decoder's.
+    let refine: usize = entries
+        .iter()
+        .filter(|e| e.0.starts_with("coord_refiner."))
+        .map(|e| e.2.iter().product::<usize>())
+        .sum();
+    assert_eq!(model::num_trainable_params(&net), 56_322_005 - refine);
+}
+
+/// A reference-format checkpoint written by PyTorch from `code` (Python that defines `sd`,
+/// the object saved, and may use `torch`); `None` (a skip) without torch.
+fn torch_file(test: &str, dir: &Path, name: &str, code: &str) -> Option<PathBuf> {
+    let python = testkit::python(test, Tool::Torch)?;
+    let path = dir.join(name);
+    let script = format!(
+        "import torch\n{code}\ntorch.save(sd, {:?})\n",
+        path.to_str().expect("utf-8 path")
+    );
+    let out = std::process::Command::new(python)
+        .args(["-c", &script])
+        .output()
+        .expect("python");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    Some(path)
+}
+
+fn import_err(file: &Path, out: &Path) -> String {
+    let o = bevgraph(&["import", "stsu", s(file), "--out", s(out)]);
+    assert!(!o.status.success(), "the import of {} must fail", file.display());
+    assert!(!out.exists(), "a failed import writes nothing");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn bad_checkpoints_are_refused_naming_the_file_and_key() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let out = tmp.path().join("out");
+    let t = "stsu_reference::bad_checkpoints_are_refused_naming_the_file_and_key";
+    // Another architecture (a ResNet-like state dict): every parameter is missing.
+    let Some(other) = torch_file(
+        t,
+        tmp.path(),
+        "other.pth",
+        "sd = {'model': {'conv1.weight': torch.zeros(64, 3, 7, 7), 'fc.weight': torch.zeros(10, 512)}}",
+    ) else {
+        return;
+    };
+    let e = import_err(&other, &out);
+    assert!(e.contains("other.pth") && e.contains("not a complete STSU reference checkpoint"), "{e}");
+    assert!(e.contains("conv1.weight") && e.contains("--allow-partial"), "{e}");
+    // A tensor of the wrong shape: named.
+    let wrong = torch_file(
+        t,
+        tmp.path(),
+        "wrong.pth",
+        "sd = {'model': {'input_proj.weight': torch.zeros(256, 128, 1, 1)}}",
+    )
+    .expect("torch");
+    let e = import_err(&wrong, &out);
+    assert!(e.contains("wrong.pth") && e.contains("input_proj.weight"), "{e}");
+    assert!(e.contains("[256, 128, 1, 1]") && e.contains("[256, 256, 1, 1]"), "{e}");
+    // A pickle that is not a state dict.
+    let list = torch_file(t, tmp.path(), "list.pth", "sd = [1, 2, 'three']").expect("torch");
+    let e = import_err(&list, &out);
+    assert!(e.contains("list.pth"), "{e}");
+    // A truncated file.
+    let bytes = std::fs::read(&wrong).expect("read");
+    let cut = tmp.path().join("cut.pth");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).expect("write");
+    let e = import_err(&cut, &out);
+    assert!(e.contains("cut.pth"), "{e}");
+    // Pickled code is never run: a checkpoint whose unpickling would call os.system.
+    let marker = tmp.path().join("ran");
+    let evil = torch_file(
+        t,
+        tmp.path(),
+        "evil.pth",
+        &format!(
+            "import os\nclass E:\n    def __reduce__(self):\n        return (os.system, ('touch {}',))\nsd = {{'model': {{'input_proj.bias': torch.zeros(256)}}, 'optimizer': E()}}",
+            marker.display()
+        ),
+    )
+    .expect("torch");
+    let e = import_err(&evil, &out);
+    assert!(!marker.exists(), "the pickle's code ran");
+    assert!(e.contains("evil.pth") && e.contains("not a complete"), "{e}");
+    // A missing file.
+    let e = import_err(&tmp.path().join("absent.pth"), &out);
+    assert!(e.contains("absent.pth") && e.contains("no such file"), "{e}");
+}
+
+/// Max |a - b| and max |a - b| / max(1, |b|) over two equally long slices.
+fn diff(a: &[f32], b: &[f32]) -> (f64, f64) {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).fold((0.0f64, 0.0f64), |(abs, rel), (&x, &y)| {
+        let d = f64::from((x - y).abs());
+        (abs.max(d), rel.max(d / f64::from(y.abs()).max(1.0)))
+    })
+}
+
+fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32")
+}
+
+/// The parity with the reference code (scripts/stsu_reference_parity.sh runs it with
+/// BEVGRAPH_STSU_PARITY_DIR): every output tensor of the imported network within 1e-4 of
+/// the reference's (relative to the magnitude where that exceeds 1), and `bevgraph
+/// predict` keeping the lanes and objects the reference keeps.
+#[test]
+#[ignore = "needs the reference's outputs: scripts/stsu_reference_parity.sh --stsu-repo DIR"]
+fn parity() {
+    let dir = PathBuf::from(
+        std::env::var("BEVGRAPH_STSU_PARITY_DIR").expect("BEVGRAPH_STSU_PARITY_DIR"),
+    );
+    let reference: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("reference/reference.json")).expect("reference.json"),
+    )
+    .expect("JSON");
+    let inputs = std::fs::read_to_string(dir.join("reference/inputs.txt")).expect("inputs.txt");
+    let dev = Device::flex();
+    let (net, cfg) = model::checkpoint::load(&dir.join("imported"), &dev).expect("checkpoint");
+    let [h, w] = cfg.input_size;
+    let mut report = serde_json::Map::new();
+    let mut worst = 0.0f64;
+    for line in inputs.lines().filter(|l| !l.is_empty()) {
+        let (name, rest) = line.split_once('=').expect("NAME=...");
+        let f: Vec<&str> = rest.split(',').collect();
+        let (png, k, left) = (f[0], &f[1..5], f[5] == "1");
+        let k: Vec<f64> = k.iter().map(|v| v.parse().expect("number")).collect();
+        let img = data::dataset::read_image(Path::new(png)).expect("image");
+        let camera = geom::Pinhole {
+            fx: k[0],
+            fy: k[1],
+            cx: k[2],
+            cy: k[3],
+            width: img.width(),
+            height: img.height(),
+        };
+        let pixels = data::dataset::opencv_bilinear_chw(&img, w as u32, h as u32);
+        let bytes = std::fs::read(dir.join(format!("reference/{name}.safetensors"))).expect("tensors");
+        let st = safetensors::SafeTensors::deserialize(&bytes).expect("safetensors");
+        let tensor = |n: &str| -> Vec<f32> {
+            let v = st.tensor(n).expect(n);
+            v.data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        };
+        let mut entry = serde_json::Map::new();
+        let mut check = |what: &str, ours: &[f32], theirs: &[f32]| {
+            let (abs, rel) = diff(ours, theirs);
+            entry.insert(
+                what.to_owned(),
+                serde_json::json!({ "max_abs": abs, "max_rel": rel }),
+            );
+            worst = worst.max(rel);
+            eprintln!("{name} {what}: max |diff| {abs:.3e}, relative {rel:.3e}");
+        };
+        // The input: x / 255 * 2 - 1 of the same resize.
+        let normalised: Vec<f32> = pixels.iter().map(|p| p * 2.0 - 1.0).collect();
+        check("images", &normalised, &tensor("images"));
+        let images = Tensor::<4>::from_data(TensorData::new(pixels, [1, 3, h, w]), &dev);
+        let input = StsuInput::new(
+            images,
+            &[SampleCamera {
+                camera,
+                height: 1.51,
+                left_hand_traffic: left,
+            }],
+        );
+        let out = net.forward(input);
+        check("lane_logits", &host(out.lanes.logits.clone()), &tensor("lane_logits"));
+        check("lane_control", &host(out.lanes.control.clone()), &tensor("lane_control"));
+        let endpoints = out.lanes.endpoints.clone().expect("the endpoint head");
+        check("lane_endpoints", &host(endpoints), &tensor("lane_endpoints"));
+        check(
+            "assoc_features",
+            &host(out.lanes.assoc_features.clone()),
+            &tensor("assoc_features"),
+        );
+        check(
+            "assoc",
+            &host(burn::tensor::activation::sigmoid(out.lanes.assoc_logits.clone())),
+            &tensor("assoc_all"),
+        );
+        check("object_logits", &host(out.objects.logits.clone()), &tensor("object_logits"));
+        check("object_boxes", &host(out.objects.boxes.clone()), &tensor("object_boxes"));
+
+        // `bevgraph predict`: the same lanes and objects kept.
+        let pred = dir.join(format!("{name}.jsonl"));
+        let checkpoint = dir.join("imported");
+        let cam = format!("{},{},{},{}", k[0], k[1], k[2], k[3]);
+        let mut args = vec![
+            "predict",
+            "--checkpoint",
+            s(&checkpoint),
+            "--images",
+            png,
+            "--camera",
+            &cam,
+            "--out",
+            s(&pred),
+        ];
+        if left {
+            args.push("--left-hand-traffic");
+        }
+        ok(bevgraph(&args));
+        let scene: Value =
+            serde_json::from_str(std::fs::read_to_string(&pred).expect("pred").lines().next().expect("a scene"))
+                .expect("scene");
+        let r = &reference[name];
+        let lanes = scene["lanes"].as_array().expect("lanes");
+        let ref_lanes = r["lanes"]["control_points"].as_array().expect("control points");
+        assert_eq!(lanes.len(), ref_lanes.len(), "{name}: lanes kept");
+        let roi = cfg.postprocess.roi();
+        let mut control = 0.0f64;
+        for (l, rl) in lanes.iter().zip(ref_lanes) {
+            for (p, rp) in l["points"].as_array().expect("points").iter().zip(rl.as_array().expect("points")) {
+                let uv = roi.to_normalised([p[0].as_f64().expect("x"), p[1].as_f64().expect("z")]);
+                for (a, b) in uv.iter().zip(rp.as_array().expect("uv")) {
+                    control = control.max((a - b.as_f64().expect("number")).abs());
+                }
+            }
+        }
+        let objects = scene["objects"].as_array().map_or(0, Vec::len);
+        let ref_objects = r["objects"]["queries"].as_array().expect("objects").len();
+        assert_eq!(objects, ref_objects, "{name}: objects kept");
+        let names = model::StsuConfig::stsu_reference().classes;
+        for (o, c) in scene["objects"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .zip(r["objects"]["classes"].as_array().expect("classes"))
+        {
+            assert_eq!(o["class"].as_str(), Some(names[c.as_u64().expect("class") as usize].as_str()));
+        }
+        eprintln!("{name}: predict kept {} lanes and {objects} objects as the reference; control points within {control:.3e}", lanes.len());
+        entry.insert("lanes_kept".into(), lanes.len().into());
+        entry.insert("objects_kept".into(), objects.into());
+        entry.insert("control_points_max_abs".into(), control.into());
+        assert!(control <= 1e-4, "{name}: control points differ by {control}");
+        report.insert(name.to_owned(), entry.into());
+    }
+    report.insert("worst_relative".into(), worst.into());
+    std::fs::write(
+        dir.join("parity.json"),
+        serde_json::to_string_pretty(&Value::Object(report)).expect("json"),
+    )
+    .expect("parity.json");
+    assert!(worst <= 1e-4, "outputs differ by up to {worst} (relative)");
+}

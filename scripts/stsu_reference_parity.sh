@@ -1,0 +1,104 @@
+#!/usr/bin/env bash
+# SPDX-License-Identifier: MIT OR Apache-2.0
+#
+# Parity of `bevgraph import stsu` + the stsu-reference network with the STSU reference code
+# itself (docs/model.md §4.6).
+#
+# 1. A virtual environment with PyTorch from PyPI (bench/setup.sh) and what the reference
+#    code imports besides (opencv-python-headless, pillow, pyyaml, matplotlib).
+# 2. Inputs: the real nuScenes frame of testdata/ (decoded once, by Pillow, to a PNG that
+#    both sides read: JPEG decoders differ by a level here and there) and two synthetic
+#    frames of `bevgraph synth`, each with the left-hand and the right-hand query set.
+# 3. scripts/stsu_reference/run_reference.py: the reference network built from the checkout
+#    with seeded random weights made informative, saved as its train_tr.py saves, run with
+#    its forward pass and its validator's post-processing.
+# 4. `bevgraph import stsu` of that checkpoint, then the ignored integration test
+#    `stsu_reference::parity` (crates/cli/tests): every output tensor of bevgraph within 1e-4
+#    of the reference's, and `bevgraph predict`'s scenes keeping the same lanes and
+#    objects. Its numbers go to OUT/parity.json.
+# 5. The manifest of the reference state dict (every key, dtype, shape) is copied to
+#    testdata/stsu-reference/state_dict.json with --update-manifest (CI tests the
+#    importer's mapping against it).
+#
+# usage: scripts/stsu_reference_parity.sh --stsu-repo DIR [--out DIR] [--venv DIR]
+#                                          [--update-manifest]
+#   --stsu-repo DIR   a checkout of github.com/ybarancan/STSU (its src/ is what runs)
+#   --out DIR         work directory (default target/stsu-parity)
+#   --venv DIR        the Python environment (default .cache/venv-torch, bench/setup.sh's)
+set -euo pipefail
+
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+REPO=""
+OUT="$ROOT/target/stsu-parity"
+VENV="$ROOT/.cache/venv-torch"
+UPDATE=0
+while [[ $# -gt 0 ]]; do
+    case "$1" in
+        --stsu-repo) REPO="${2:?--stsu-repo needs a directory}"; shift 2 ;;
+        --out) OUT="${2:?--out needs a directory}"; shift 2 ;;
+        --venv) VENV="${2:?--venv needs a directory}"; shift 2 ;;
+        --update-manifest) UPDATE=1; shift ;;
+        -h | --help) sed -n '4,28p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        *) echo "stsu_reference_parity.sh: unknown argument $1" >&2; exit 2 ;;
+    esac
+done
+if [[ -z "$REPO" || ! -f "$REPO/src/detr/detr.py" ]]; then
+    echo "stsu_reference_parity.sh: --stsu-repo must name a checkout of github.com/ybarancan/STSU (with src/detr/detr.py)" >&2
+    exit 2
+fi
+REPO=$(cd "$REPO" && pwd)
+mkdir -p "$OUT"
+OUT=$(cd "$OUT" && pwd)
+
+PY=$("$ROOT/bench/setup.sh" --venv "$VENV" --print)
+# What the reference code imports besides torch, numpy and scipy (pinned).
+"$PY" -m pip install --quiet opencv-python-headless==5.1.0.95 pillow==13.0.0 pyyaml==6.0.5 matplotlib==3.11.2
+
+cd "$ROOT"
+cargo build --release -p bevgraph
+BEVGRAPH="$ROOT/target/release/bevgraph"
+
+# Inputs.
+IN="$OUT/inputs"
+rm -rf "$IN"
+mkdir -p "$IN"
+"$PY" - "$ROOT/testdata/nuscenes-frame/CAM_FRONT.jpg" "$IN/nuscenes.png" <<'EOF'
+import sys
+from PIL import Image
+Image.open(sys.argv[1]).convert("RGB").save(sys.argv[2])
+EOF
+"$BEVGRAPH" synth --out "$IN/synth" --samples 2 --seed 5 --split val=1.0 --quality 100 --threads 2 >/dev/null
+SPECS=("nuscenes-left=$IN/nuscenes.png,1266.417203046554,1266.417203046554,816.2670197447984,491.50706579294757,1"
+       "nuscenes-right=$IN/nuscenes.png,1266.417203046554,1266.417203046554,816.2670197447984,491.50706579294757,0")
+while IFS= read -r line; do SPECS+=("$line"); done < <("$PY" - "$IN" <<'EOF'
+import json, sys
+from PIL import Image
+d = sys.argv[1]
+for i, l in enumerate(open(f"{d}/synth/samples.jsonl")):
+    s = json.loads(l)
+    png = f"{d}/synth-{i}.png"
+    Image.open(f"{d}/synth/{s['image']}").convert("RGB").save(png)
+    c = s["camera"]
+    side = "left" if i == 0 else "right"
+    print(f"synth{i}-{side}={png},{c['fx']},{c['fy']},{c['cx']},{c['cy']},{1 if i == 0 else 0}")
+EOF
+)
+
+# The reference.
+rm -rf "$OUT/reference"
+TORCH_THREADS=2 "$PY" "$ROOT/scripts/stsu_reference/run_reference.py" \
+    --stsu-repo "$REPO" --out "$OUT/reference" "${SPECS[@]}"
+printf '%s\n' "${SPECS[@]}" > "$OUT/reference/inputs.txt"
+
+# bevgraph.
+rm -rf "$OUT/imported"
+"$BEVGRAPH" import stsu "$OUT/reference/transformer.pth" --out "$OUT/imported"
+BEVGRAPH_STSU_PARITY_DIR="$OUT" cargo test --release -p bevgraph --test integration -- \
+    --ignored --exact stsu_reference::parity --nocapture
+
+if [[ $UPDATE -eq 1 ]]; then
+    mkdir -p "$ROOT/testdata/stsu-reference"
+    cp "$OUT/reference/state_dict.json" "$ROOT/testdata/stsu-reference/state_dict.json"
+    echo "updated testdata/stsu-reference/state_dict.json"
+fi
+echo "parity report: $OUT/parity.json"
