@@ -17,6 +17,10 @@ bevgraph itself (no third-party data):
   from `bevgraph synth`.
 - checkpoint: `bevgraph train --steps 1` of a very small network (ResNet width 2, d_model 8):
   config.json and model.bpk joined with a NUL byte.
+- stsu_checkpoint: small checkpoints in the STSU reference code's layout (`torch.save` of a
+  dict with `model`, `optimizer`, `epoch`; keys of its backbone twice, a packed attention
+  projection, a batch counter), in PyTorch's zip and legacy formats. Written only when
+  BEVGRAPH_TORCH_PYTHON names a Python with torch (bench/setup.sh makes one).
 """
 
 import json
@@ -131,6 +135,41 @@ def main():
         last = os.path.join(second, "last")
         put("checkpoint", "small-network.bin",
             read(os.path.join(last, "config.json")) + b"\0" + read(os.path.join(last, "model.bpk")))
+    finally:
+        shutil.rmtree(tmp)
+    torch_seeds()
+
+
+STSU_SEED = """
+import sys, torch
+from collections import OrderedDict
+sd = OrderedDict()
+for prefix in ("backbone.0.", "backbone.backbone_net."):
+    sd[prefix + "encoder.conv1.weight"] = torch.arange(32 * 3 * 9, dtype=torch.float32).reshape(32, 3, 3, 3) / 100
+    sd[prefix + "encoder.bn1.weight"] = torch.ones(32)
+    sd[prefix + "encoder.bn1.num_batches_tracked"] = torch.tensor(3)
+sd["transformer.encoder.layers.0.self_attn.in_proj_weight"] = torch.ones(12, 4)
+sd["transformer.encoder.layers.0.self_attn.in_proj_bias"] = torch.zeros(12)
+sd["class_embed.layers.2.weight"] = torch.ones(3, 8)
+sd["coord_refiner.pred2.bias"] = torch.zeros(9)
+ckpt = {"model": sd, "optimizer": {"state": {0: {"step": torch.tensor(1.0), "exp_avg": torch.zeros(3)}},
+        "param_groups": [{"lr": 1e-5, "params": [0]}]}, "epoch": 1, "best_iou": 0.0}
+torch.save(ckpt, sys.argv[1])
+torch.save(ckpt, sys.argv[2], _use_new_zipfile_serialization=False)
+"""
+
+
+def torch_seeds():
+    python = os.environ.get("BEVGRAPH_TORCH_PYTHON")
+    if not python:
+        print("stsu_checkpoint seeds skipped: BEVGRAPH_TORCH_PYTHON is not set", file=sys.stderr)
+        return
+    tmp = tempfile.mkdtemp()
+    try:
+        zip_path, legacy_path = os.path.join(tmp, "zip.pth"), os.path.join(tmp, "legacy.pth")
+        subprocess.run([python, "-c", STSU_SEED, zip_path, legacy_path], check=True)
+        put("stsu_checkpoint", "reference-layout-zip.pth", read(zip_path))
+        put("stsu_checkpoint", "reference-layout-legacy.pth", read(legacy_path))
     finally:
         shutil.rmtree(tmp)
 

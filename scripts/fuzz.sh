@@ -25,7 +25,7 @@ shift || true
 jobs="${FUZZ_JOBS:-1}"
 rss_mb="${FUZZ_RSS_MB:-2048}"
 timeout_s="${FUZZ_TIMEOUT:-10}"
-all_targets=(scene_json dataset nuscenes_tables nuscenes_map av2_map av2_feather checkpoint image)
+all_targets=(scene_json dataset nuscenes_tables nuscenes_map av2_map av2_feather checkpoint stsu_checkpoint image)
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
     targets=("${all_targets[@]}")
@@ -53,9 +53,11 @@ if ! cargo fuzz --version >/dev/null 2>&1; then
     cargo install cargo-fuzz --locked
 fi
 
-# The checkpoint target needs the network (burn): a feature, so that the others build fast.
+# The checkpoint targets need the network (burn): a feature, so that the others build fast.
 features_of() {
-    if [ "$1" = checkpoint ]; then echo "--features=checkpoint"; fi
+    case "$1" in
+        checkpoint | stsu_checkpoint) echo "--features=checkpoint" ;;
+    esac
 }
 
 # Extra seeds read in place (never copied): the real third-party test files (testdata/).

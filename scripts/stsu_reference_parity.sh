@@ -13,15 +13,18 @@
 #    with seeded random weights made informative, saved as its train_tr.py saves, run with
 #    its forward pass and its validator's post-processing.
 # 4. `bevgraph import stsu` of that checkpoint, then the ignored integration test
-#    `stsu_reference::parity` (crates/cli/tests): every output tensor of bevgraph within 1e-4
-#    of the reference's, and `bevgraph predict`'s scenes keeping the same lanes and
-#    objects. Its numbers go to OUT/parity.json.
-# 5. The manifest of the reference state dict (every key, dtype, shape) is copied to
-#    testdata/stsu-reference/state_dict.json with --update-manifest (CI tests the
-#    importer's mapping against it).
+#    `stsu_reference::parity` (crates/cli/tests): every output tensor of bevgraph against
+#    the reference's (and both against the reference network run in float64), `bevgraph
+#    predict`'s scenes keeping the same lanes and objects, and the network exported to
+#    ONNX and run by ONNX Runtime (`predict --engine ort`) giving burn's scenes. Its numbers
+#    go to OUT/parity.json.
+# 5. With --update-testdata the manifest of the reference state dict (every key, dtype,
+#    shape) and the small numeric fixture (the reference's BEV positional encodings and a
+#    few post-processed boxes) are copied to testdata/stsu-reference/: CI tests the
+#    importer's mapping and those pieces against them.
 #
 # usage: scripts/stsu_reference_parity.sh --stsu-repo DIR [--out DIR] [--venv DIR]
-#                                          [--update-manifest]
+#                                          [--update-testdata]
 #   --stsu-repo DIR   a checkout of github.com/ybarancan/STSU (its src/ is what runs)
 #   --out DIR         work directory (default target/stsu-parity)
 #   --venv DIR        the Python environment (default .cache/venv-torch, bench/setup.sh's)
@@ -37,8 +40,8 @@ while [[ $# -gt 0 ]]; do
         --stsu-repo) REPO="${2:?--stsu-repo needs a directory}"; shift 2 ;;
         --out) OUT="${2:?--out needs a directory}"; shift 2 ;;
         --venv) VENV="${2:?--venv needs a directory}"; shift 2 ;;
-        --update-manifest) UPDATE=1; shift ;;
-        -h | --help) sed -n '4,28p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        --update-testdata) UPDATE=1; shift ;;
+        -h | --help) sed -n '4,30p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "stsu_reference_parity.sh: unknown argument $1" >&2; exit 2 ;;
     esac
 done
@@ -56,6 +59,8 @@ PY=$("$ROOT/bench/setup.sh" --venv "$VENV" --print)
 
 cd "$ROOT"
 cargo build --release -p bevgraph
+# ONNX Runtime, for the exported network's check.
+[[ -f .cache/onnxruntime/libonnxruntime.so || -n "${ORT_DYLIB_PATH:-}" ]] || scripts/fetch-onnxruntime.sh
 BEVGRAPH="$ROOT/target/release/bevgraph"
 
 # Inputs.
@@ -98,7 +103,7 @@ BEVGRAPH_STSU_PARITY_DIR="$OUT" cargo test --release -p bevgraph --test integrat
 
 if [[ $UPDATE -eq 1 ]]; then
     mkdir -p "$ROOT/testdata/stsu-reference"
-    cp "$OUT/reference/state_dict.json" "$ROOT/testdata/stsu-reference/state_dict.json"
-    echo "updated testdata/stsu-reference/state_dict.json"
+    cp "$OUT/reference/state_dict.json" "$OUT/reference/fixture.json" "$ROOT/testdata/stsu-reference/"
+    echo "updated testdata/stsu-reference/state_dict.json and fixture.json"
 fi
 echo "parity report: $OUT/parity.json"

@@ -19,7 +19,7 @@ PyTorch), `collections.Iterable` (removed in Python 3.10) points at collections.
 the torchvision and nuScenes devkit imports of modules the network does not use are empty
 modules, and matplotlib's `cm.get_cmap` (moved in 3.9) is the colormap registry's.
 
-usage: run_reference.py --stsu-repo DIR --out DIR [--seed N] INPUT...
+usage: run_reference.py --stsu-repo DIR --out DIR [--seed N] [--bench-runs N] INPUT...
   INPUT is NAME=IMAGE,fx,fy,cx,cy,left (left 0 or 1; intrinsics in pixels of IMAGE)
 """
 
@@ -33,14 +33,15 @@ import types
 
 import numpy as np
 
-MARGIN = 0.002
+MARGIN = 0.0005
 LANE_THRESH = 0.3
 OBJECT_THRESH = 0.3
 ASSOC_THRESH = 0.4
 ASSOC_MERGE = 0.5
 LANES_KEPT = 14
-ATTENTION_SHARPENING = 4.0
-HEAD_SPREAD = 30.0
+ATTENTION_SHARPENING = 8.0
+HEAD_SPREAD = 10.0
+ASSOC_SPREAD = 40.0
 OBJECTS_KEPT = 10
 
 
@@ -131,6 +132,8 @@ def main():
     ap.add_argument("--stsu-repo", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--bench-runs", type=int, default=0,
+                    help="also time the forward pass at batch 1 (median of N runs) into bench.json")
     ap.add_argument("inputs", nargs="+")
     a = ap.parse_args()
 
@@ -199,7 +202,7 @@ def main():
                 att.in_proj_weight[: 2 * d].mul_(ATTENTION_SHARPENING)
         model.class_embed.layers[-1].weight.mul_(HEAD_SPREAD)
         model.object8_class_net.layers[-1].weight.mul_(HEAD_SPREAD)
-        model.association_classifier.layers[-1].weight.mul_(HEAD_SPREAD)
+        model.association_classifier.layers[-1].weight.mul_(ASSOC_SPREAD)
         calibrate(model, inputs, F)
 
     ckpt = {
@@ -220,7 +223,9 @@ def main():
         json.dump(manifest, f, indent=0)
 
     from safetensors.torch import save_file
+    import copy
 
+    model64 = copy.deepcopy(model).double()
     results = {}
     for name, x, calib, left in inputs:
         with torch.no_grad():
@@ -234,18 +239,21 @@ def main():
                 "object_logits": out["obj_logits"].contiguous(),
                 "object_boxes": out["obj_boxes"].contiguous(),
             }
-            # Every pair of queries through the association classifier (the reference
-            # evaluates it on the kept lanes only: that block is compared too).
-            f = out["assoc_features"][0]
-            n = f.shape[0]
-            pairs = torch.cat([f.unsqueeze(1).expand(n, n, -1), f.unsqueeze(0).expand(n, n, -1)], -1)
-            tensors["assoc_all"] = model.association_classifier(pairs).sigmoid().squeeze(-1).contiguous()
+            tensors["assoc_all"] = all_pairs(model, out["assoc_features"][0], torch)
             out = model.thresh_and_assoc_estimates(out, thresh=LANE_THRESH)
             sizes = torch.tensor([[800.0, 448.0]])
             base, objects = postprocessors["bbox"](out, sizes, objects=True)
             lanes = vis_tools.get_selected_estimates(base, thresh=LANE_THRESH)[0]
             objs = vis_tools.get_selected_objects(objects, thresh=OBJECT_THRESH)
         save_file(tensors, os.path.join(a.out, f"{name}.safetensors"))
+        # The same forward pass in float64: how far float32 rounding alone moves the
+        # outputs (the reference's own float32 outputs against these).
+        with torch.no_grad():
+            o64 = model64(x.double(), calib.double(), left)
+        exact = {k: o64[v].float().contiguous() for k, v in OUTPUT_KEYS.items()}
+        with torch.no_grad():
+            exact["assoc_all"] = all_pairs(model64, o64["assoc_features"][0], torch).float()
+        save_file(exact, os.path.join(a.out, f"{name}.f64.safetensors"))
         prob = base[0]["probs"][:, 1].numpy()
         kept = [int(i) for i in np.nonzero(prob > LANE_THRESH)[0]]
         oprob = objects["probs"].numpy()
@@ -269,6 +277,95 @@ def main():
         print(f"{name}: {len(kept)} lanes, {len(okept)} objects kept", file=sys.stderr)
     with open(os.path.join(a.out, "reference.json"), "w") as f:
         json.dump(results, f, indent=1)
+    write_fixture(model, inputs, results, a.out, torch)
+    if a.bench_runs > 0:
+        bench(model, inputs[0], a.bench_runs, a.out, torch)
+
+
+def bench(model, first, runs, out, torch):
+    """The reference forward pass (eval, no_grad) at batch 1 on TORCH_THREADS threads: the
+    median of `runs` after one warm-up. Its forward cannot take a larger batch (it
+    concatenates a batch-1 BEV encoding with the batch's image encoding)."""
+    import time
+
+    _, x, calib, left = first
+    times = []
+    with torch.no_grad():
+        model(x, calib, left)
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            model(x, calib, left)
+            times.append((time.perf_counter() - t0) * 1e3)
+    times.sort()
+    result = {
+        "engine": "the STSU reference code (PyTorch, fp32)",
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "input": [448, 800],
+        "runs": runs,
+        "batch1_ms_median": times[len(times) // 2],
+        "batch1_ms_all": times,
+    }
+    with open(os.path.join(out, "bench.json"), "w") as f:
+        json.dump(result, f, indent=1)
+    print(f"reference forward, batch 1: {result['batch1_ms_median']:.0f} ms (median of {runs})", file=sys.stderr)
+
+
+def all_pairs(model, f, torch):
+    """The association classifier on every ordered pair of queries (the reference
+    evaluates it on the kept lanes only: that block is part of this)."""
+    n = f.shape[0]
+    pairs = torch.cat([f.unsqueeze(1).expand(n, n, -1), f.unsqueeze(0).expand(n, n, -1)], -1)
+    return model.association_classifier(pairs).sigmoid().squeeze(-1).contiguous()
+
+
+FIXTURE_CHANNELS = [0, 1]
+FIXTURE_CAMERAS = 2
+# The reference's output tensors by the names the parity test reads.
+OUTPUT_KEYS = {
+    "lane_logits": "pred_logits",
+    "lane_control": "pred_boxes",
+    "lane_endpoints": "pred_endpoints",
+    "assoc_features": "assoc_features",
+    "object_logits": "obj_logits",
+    "object_boxes": "obj_boxes",
+}
+
+
+def write_fixture(model, inputs, results, out, torch):
+    """fixture.json, small enough to commit (testdata/stsu-reference/): the reference's
+    BEV positional encoding of the first FIXTURE_CAMERAS cameras (channels FIXTURE_CHANNELS
+    of its depth and of its lateral half: sin and cos of the coordinate itself, 8
+    significant digits) and the raw boxes and post-processed corners of a few kept
+    objects."""
+    pe = model.backbone[1]
+    fixture = {"channels": FIXTURE_CHANNELS, "bev": [], "boxes": []}
+    seen = set()
+    for name, _, calib, _ in inputs:
+        key = tuple(calib.flatten().tolist())
+        if key in seen or len(seen) == FIXTURE_CAMERAS:
+            continue
+        seen.add(key)
+        small = calib.clone()
+        small[:2, :] = small[:2, :] / 16
+        with torch.no_grad():
+            bev = pe(torch.zeros(1, 256, 28, 50), small, bev=True, abs_bev=True)[0]
+        depth = bev[:64][FIXTURE_CHANNELS]
+        lateral = bev[64:][FIXTURE_CHANNELS]
+        fixture["bev"].append({
+            "input": name,
+            "intrinsics_800x448": [float(calib[0, 0]), float(calib[1, 1]), float(calib[0, 2]), float(calib[1, 2])],
+            "depth": [float(f"{v:.8g}") for v in depth.flatten().tolist()],
+            "lateral": [float(f"{v:.8g}") for v in lateral.flatten().tolist()],
+        })
+    from safetensors.torch import load_file
+
+    for name, r in results.items():
+        boxes = load_file(os.path.join(out, f"{name}.safetensors"))["object_boxes"][0]
+        for q, corners in list(zip(r["objects"]["queries"], r["objects"]["corners"]))[:4]:
+            fixture["boxes"].append({"input": name, "query": q, "raw": boxes[q].tolist(), "corners": corners})
+    with open(os.path.join(out, "fixture.json"), "w") as f:
+        json.dump(fixture, f)
 
 
 def calibrate(model, inputs, F):
@@ -297,18 +394,21 @@ def calibrate(model, inputs, F):
     model.class_embed.layers[-1].bias[1] += shift
     kept = [t > LANE_THRESH for t in lane_scores(shift)]
 
-    # Objects: the largest of the 8 class probabilities; raising every class bias but the
-    # no-object one raises it.
+    # Objects: the largest of the 8 class probabilities. Raising every class bias but the
+    # no-object one raises it, but 8 nearly equal classes share the mass, so the classes
+    # are also staggered (class k by -k / 2): one of them can dominate.
+    stagger = -0.5 * torch.arange(8, dtype=torch.float32)
+
     def object_scores(s):
         res = []
         for l in obj_logits:
             l = l.clone()
-            l[:, :-1] += s
+            l[:, :-1] += s + stagger
             res.append(F.softmax(l, -1)[:, :-1].max(-1)[0])
         return res
 
     shift = search(object_scores, OBJECT_THRESH, OBJECTS_KEPT)
-    model.object8_class_net.layers[-1].bias[:-1] += shift
+    model.object8_class_net.layers[-1].bias[:-1] += shift + stagger
 
     # Association among the kept lanes (the classifier's last layer is linear, so its
     # bias shifts the logit): a few pairs above 0.5, none near 0.4 or 0.5.
@@ -322,14 +422,15 @@ def calibrate(model, inputs, F):
     def assoc_scores(s):
         return [(p + s).sigmoid() for p in pre]
 
-    shift = search(assoc_scores, ASSOC_MERGE, max(3, LANES_KEPT // 3), others=[ASSOC_THRESH])
+    shift = search(assoc_scores, ASSOC_MERGE, max(3, LANES_KEPT // 3), others=[ASSOC_THRESH],
+                   per_input=False)
     model.association_classifier.layers[-1].bias[0] += shift
 
 
-def search(scores_of, thresh, keep, others=()):
+def search(scores_of, thresh, keep, others=(), per_input=True):
     """A bias shift s with about `keep` scores above `thresh` per input on average, at
-    least 2 on every input, and no score within MARGIN of `thresh` or of `others`. Scores
-    rise with s."""
+    least 2 and at most 60 % on every input (`per_input`; else 2 in all), and no score
+    within MARGIN of `thresh` or of `others`. Scores rise with s."""
     import torch
 
     lo, hi = -1000.0, 1000.0
@@ -341,12 +442,16 @@ def search(scores_of, thresh, keep, others=()):
         else:
             hi = mid
     base = hi
-    for step in [0.0] + [d * sgn for d in np.linspace(0.05, 3.0, 60) for sgn in (1, -1)]:
+    for step in [0.0] + [d * sgn for d in np.linspace(0.002, 3.0, 1500) for sgn in (1, -1)]:
         s = base + step
         ts = scores_of(s)
         ok = all(
             bool(((t - th).abs() > MARGIN).all()) for t in ts for th in (thresh, *others)
-        ) and all(int((t > thresh).sum()) >= 2 for t in ts)
+        ) and (
+            all(2 <= int((t > thresh).sum()) <= 0.6 * t.numel() for t in ts)
+            if per_input
+            else sum(int((t > thresh).sum()) for t in ts) >= 2
+        )
         if ok:
             return s
     spread = [(float(t.min()), float(t.max())) for t in scores_of(base)]

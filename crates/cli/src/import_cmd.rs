@@ -65,7 +65,10 @@ fn run_stsu(a: &StsuArgs) -> Result<()> {
     println!(
         "imported {}: {} of the file's {} tensors set {} parameters of the stsu-reference network",
         a.checkpoint.display(),
-        report.file_tensors - report.skipped.len() - report.not_imported.len() - report.unused.len(),
+        report.file_tensors
+            - report.skipped.len()
+            - report.not_imported.len()
+            - report.unused.len(),
         report.file_tensors,
         report.loaded,
     );

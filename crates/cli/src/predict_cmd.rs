@@ -757,7 +757,12 @@ struct Batch {
 
 /// `img` resized to `w x h` the way the model was trained to see it, channel-major in
 /// `[0, 1]`.
-pub(crate) fn network_pixels(img: &RgbImage, w: u32, h: u32, resize: model::InputResize) -> Vec<f32> {
+pub(crate) fn network_pixels(
+    img: &RgbImage,
+    w: u32,
+    h: u32,
+    resize: model::InputResize,
+) -> Vec<f32> {
     match resize {
         model::InputResize::Triangle => {
             data::dataset::chw_pixels(&data::dataset::input_image(img, w, h))

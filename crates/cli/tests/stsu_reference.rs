@@ -38,15 +38,22 @@ fn manifest() -> Vec<(String, String, Vec<usize>)> {
 #[test]
 fn manifest_maps_onto_every_parameter_once() {
     let entries = manifest();
-    assert_eq!(entries.len(), 1900, "the reference state dict has 1900 keys");
+    assert_eq!(
+        entries.len(),
+        1900,
+        "the reference state dict has 1900 keys"
+    );
     let keys: Vec<&str> = entries.iter().map(|e| e.0.as_str()).collect();
-    let shapes: BTreeMap<&str, &Vec<usize>> = entries.iter().map(|e| (e.0.as_str(), &e.2)).collect();
+    let shapes: BTreeMap<&str, &Vec<usize>> =
+        entries.iter().map(|e| (e.0.as_str(), &e.2)).collect();
     let p = plan(&keys);
     assert!(p.unused.is_empty(), "keys no rule maps: {:?}", p.unused);
     let twins = p
         .skipped
         .iter()
-        .filter(|(k, why)| k.starts_with("backbone.backbone_net.") && why.starts_with("second copy"))
+        .filter(|(k, why)| {
+            k.starts_with("backbone.backbone_net.") && why.starts_with("second copy")
+        })
         .count();
     let counters = p
         .skipped
@@ -55,7 +62,11 @@ fn manifest_maps_onto_every_parameter_once() {
         .count();
     assert_eq!(twins + counters, p.skipped.len());
     assert_eq!(counters, 282, "int64 batch counters");
-    assert!(p.not_imported.iter().all(|k| k.starts_with("coord_refiner.")));
+    assert!(
+        p.not_imported
+            .iter()
+            .all(|k| k.starts_with("coord_refiner."))
+    );
     // Every parameter of the preset gets exactly one tensor, of its shape.
     let dev = Device::flex();
     let net = StsuConfig::stsu_reference().init(&dev);
@@ -71,7 +82,11 @@ fn manifest_maps_onto_every_parameter_once() {
             t.path,
             t.transform
         );
-        assert!(seen.insert(t.path.clone(), &t.source).is_none(), "{} set twice", t.path);
+        assert!(
+            seen.insert(t.path.clone(), &t.source).is_none(),
+            "{} set twice",
+            t.path
+        );
         let dtype = &entries.iter().find(|e| e.0 == t.source).expect("entry").1;
         assert_eq!(dtype, "float32", "{}", t.source);
     }
@@ -83,7 +98,11 @@ fn manifest_maps_onto_every_parameter_once() {
         .iter()
         .filter(|t| matches!(t.transform, Transform::InProjWeight(_)))
         .count();
-    assert_eq!(in_proj, 3 * (4 + 2 * 4), "q, k, v of 4 encoder and 8 decoder attentions");
+    assert_eq!(
+        in_proj,
+        3 * (4 + 2 * 4),
+        "q, k, v of 4 encoder and 8 decoder attentions"
+    );
     // 56,322,005 parameters in the reference (docs/model.md §4): ours are those less the
     // refinement decoder's.
     let refine: usize = entries
@@ -107,13 +126,21 @@ fn torch_file(test: &str, dir: &Path, name: &str, code: &str) -> Option<PathBuf>
         .args(["-c", &script])
         .output()
         .expect("python");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     Some(path)
 }
 
 fn import_err(file: &Path, out: &Path) -> String {
     let o = bevgraph(&["import", "stsu", s(file), "--out", s(out)]);
-    assert!(!o.status.success(), "the import of {} must fail", file.display());
+    assert!(
+        !o.status.success(),
+        "the import of {} must fail",
+        file.display()
+    );
     assert!(!out.exists(), "a failed import writes nothing");
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -133,8 +160,14 @@ fn bad_checkpoints_are_refused_naming_the_file_and_key() {
         return;
     };
     let e = import_err(&other, &out);
-    assert!(e.contains("other.pth") && e.contains("not a complete STSU reference checkpoint"), "{e}");
-    assert!(e.contains("conv1.weight") && e.contains("--allow-partial"), "{e}");
+    assert!(
+        e.contains("other.pth") && e.contains("not a complete STSU reference checkpoint"),
+        "{e}"
+    );
+    assert!(
+        e.contains("conv1.weight") && e.contains("--allow-partial"),
+        "{e}"
+    );
     // A tensor of the wrong shape: named.
     let wrong = torch_file(
         t,
@@ -144,8 +177,14 @@ fn bad_checkpoints_are_refused_naming_the_file_and_key() {
     )
     .expect("torch");
     let e = import_err(&wrong, &out);
-    assert!(e.contains("wrong.pth") && e.contains("input_proj.weight"), "{e}");
-    assert!(e.contains("[256, 128, 1, 1]") && e.contains("[256, 256, 1, 1]"), "{e}");
+    assert!(
+        e.contains("wrong.pth") && e.contains("input_proj.weight"),
+        "{e}"
+    );
+    assert!(
+        e.contains("[256, 128, 1, 1]") && e.contains("[256, 256, 1, 1]"),
+        "{e}"
+    );
     // A pickle that is not a state dict.
     let list = torch_file(t, tmp.path(), "list.pth", "sd = [1, 2, 'three']").expect("torch");
     let e = import_err(&list, &out);
@@ -170,35 +209,46 @@ fn bad_checkpoints_are_refused_naming_the_file_and_key() {
     .expect("torch");
     let e = import_err(&evil, &out);
     assert!(!marker.exists(), "the pickle's code ran");
-    assert!(e.contains("evil.pth") && e.contains("not a complete"), "{e}");
+    assert!(
+        e.contains("evil.pth") && e.contains("not a complete"),
+        "{e}"
+    );
     // A missing file.
     let e = import_err(&tmp.path().join("absent.pth"), &out);
-    assert!(e.contains("absent.pth") && e.contains("no such file"), "{e}");
+    assert!(
+        e.contains("absent.pth") && e.contains("no such file"),
+        "{e}"
+    );
 }
 
 /// Max |a - b| and max |a - b| / max(1, |b|) over two equally long slices.
 fn diff(a: &[f32], b: &[f32]) -> (f64, f64) {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).fold((0.0f64, 0.0f64), |(abs, rel), (&x, &y)| {
-        let d = f64::from((x - y).abs());
-        (abs.max(d), rel.max(d / f64::from(y.abs()).max(1.0)))
-    })
+    a.iter()
+        .zip(b)
+        .fold((0.0f64, 0.0f64), |(abs, rel), (&x, &y)| {
+            let d = f64::from((x - y).abs());
+            (abs.max(d), rel.max(d / f64::from(y.abs()).max(1.0)))
+        })
 }
 
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32")
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32")
 }
 
 /// The parity with the reference code (scripts/stsu_reference_parity.sh runs it with
 /// BEVGRAPH_STSU_PARITY_DIR): every output tensor of the imported network within 1e-4 of
-/// the reference's (relative to the magnitude where that exceeds 1), and `bevgraph
-/// predict` keeping the lanes and objects the reference keeps.
+/// the reference network run in float64, or within 3 times the reference's own float32
+/// error where that is larger, and `bevgraph predict` keeping the lanes and objects the
+/// reference keeps, control points within 1e-4 of its.
 #[test]
 #[ignore = "needs the reference's outputs: scripts/stsu_reference_parity.sh --stsu-repo DIR"]
 fn parity() {
-    let dir = PathBuf::from(
-        std::env::var("BEVGRAPH_STSU_PARITY_DIR").expect("BEVGRAPH_STSU_PARITY_DIR"),
-    );
+    let dir =
+        PathBuf::from(std::env::var("BEVGRAPH_STSU_PARITY_DIR").expect("BEVGRAPH_STSU_PARITY_DIR"));
     let reference: Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join("reference/reference.json")).expect("reference.json"),
     )
@@ -224,28 +274,54 @@ fn parity() {
             height: img.height(),
         };
         let pixels = data::dataset::opencv_bilinear_chw(&img, w as u32, h as u32);
-        let bytes = std::fs::read(dir.join(format!("reference/{name}.safetensors"))).expect("tensors");
-        let st = safetensors::SafeTensors::deserialize(&bytes).expect("safetensors");
-        let tensor = |n: &str| -> Vec<f32> {
-            let v = st.tensor(n).expect(n);
-            v.data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect()
+        let read = |file: String| -> Vec<u8> { std::fs::read(dir.join(file)).expect("tensors") };
+        let (b32, b64) = (
+            read(format!("reference/{name}.safetensors")),
+            read(format!("reference/{name}.f64.safetensors")),
+        );
+        let st32 = safetensors::SafeTensors::deserialize(&b32).expect("safetensors");
+        let st64 = safetensors::SafeTensors::deserialize(&b64).expect("safetensors");
+        let get = |st: &safetensors::SafeTensors, n: &str| -> Option<Vec<f32>> {
+            let v = st.tensor(n).ok()?;
+            Some(
+                v.data()
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+            )
         };
         let mut entry = serde_json::Map::new();
-        let mut check = |what: &str, ours: &[f32], theirs: &[f32]| {
-            let (abs, rel) = diff(ours, theirs);
+        // Ours and the reference's float32 outputs, each against the same network run in
+        // float64 by the reference code: ours must be within 1e-4 of it, or within 3 times
+        // the reference's own float32 error where that is larger (a deep random network
+        // with sharpened attention amplifies rounding; two float32 implementations then
+        // differ by about the sum of their errors).
+        let mut check = |what: &str, ours: &[f32]| {
+            let theirs = get(&st32, what).expect(what);
+            let (abs, _) = diff(ours, &theirs);
+            let (floor, ours64) = match get(&st64, what) {
+                Some(exact) => (diff(&theirs, &exact).0, diff(ours, &exact).0),
+                None => (0.0, f64::NAN),
+            };
+            let bound = (3.0 * floor).max(1e-4);
+            let measured = if ours64.is_nan() { abs } else { ours64 };
             entry.insert(
                 what.to_owned(),
-                serde_json::json!({ "max_abs": abs, "max_rel": rel }),
+                serde_json::json!({
+                    "max_abs_vs_reference": abs,
+                    "max_abs_vs_float64": ours64,
+                    "reference_float32_error": floor,
+                    "bound": bound,
+                }),
             );
-            worst = worst.max(rel);
-            eprintln!("{name} {what}: max |diff| {abs:.3e}, relative {rel:.3e}");
+            worst = worst.max(measured / bound);
+            eprintln!(
+                "{name} {what}: max |ours - reference| {abs:.3e}; against float64: ours {ours64:.3e}, the reference's own {floor:.3e}"
+            );
         };
         // The input: x / 255 * 2 - 1 of the same resize.
         let normalised: Vec<f32> = pixels.iter().map(|p| p * 2.0 - 1.0).collect();
-        check("images", &normalised, &tensor("images"));
+        check("images", &normalised);
         let images = Tensor::<4>::from_data(TensorData::new(pixels, [1, 3, h, w]), &dev);
         let input = StsuInput::new(
             images,
@@ -256,22 +332,19 @@ fn parity() {
             }],
         );
         let out = net.forward(input);
-        check("lane_logits", &host(out.lanes.logits.clone()), &tensor("lane_logits"));
-        check("lane_control", &host(out.lanes.control.clone()), &tensor("lane_control"));
+        check("lane_logits", &host(out.lanes.logits.clone()));
+        check("lane_control", &host(out.lanes.control.clone()));
         let endpoints = out.lanes.endpoints.clone().expect("the endpoint head");
-        check("lane_endpoints", &host(endpoints), &tensor("lane_endpoints"));
+        check("lane_endpoints", &host(endpoints));
+        check("assoc_features", &host(out.lanes.assoc_features.clone()));
         check(
-            "assoc_features",
-            &host(out.lanes.assoc_features.clone()),
-            &tensor("assoc_features"),
+            "assoc_all",
+            &host(burn::tensor::activation::sigmoid(
+                out.lanes.assoc_logits.clone(),
+            )),
         );
-        check(
-            "assoc",
-            &host(burn::tensor::activation::sigmoid(out.lanes.assoc_logits.clone())),
-            &tensor("assoc_all"),
-        );
-        check("object_logits", &host(out.objects.logits.clone()), &tensor("object_logits"));
-        check("object_boxes", &host(out.objects.boxes.clone()), &tensor("object_boxes"));
+        check("object_logits", &host(out.objects.logits.clone()));
+        check("object_boxes", &host(out.objects.boxes.clone()));
 
         // `bevgraph predict`: the same lanes and objects kept.
         let pred = dir.join(format!("{name}.jsonl"));
@@ -292,17 +365,29 @@ fn parity() {
             args.push("--left-hand-traffic");
         }
         ok(bevgraph(&args));
-        let scene: Value =
-            serde_json::from_str(std::fs::read_to_string(&pred).expect("pred").lines().next().expect("a scene"))
-                .expect("scene");
+        let scene: Value = serde_json::from_str(
+            std::fs::read_to_string(&pred)
+                .expect("pred")
+                .lines()
+                .next()
+                .expect("a scene"),
+        )
+        .expect("scene");
         let r = &reference[name];
         let lanes = scene["lanes"].as_array().expect("lanes");
-        let ref_lanes = r["lanes"]["control_points"].as_array().expect("control points");
+        let ref_lanes = r["lanes"]["control_points"]
+            .as_array()
+            .expect("control points");
         assert_eq!(lanes.len(), ref_lanes.len(), "{name}: lanes kept");
         let roi = cfg.postprocess.roi();
         let mut control = 0.0f64;
         for (l, rl) in lanes.iter().zip(ref_lanes) {
-            for (p, rp) in l["points"].as_array().expect("points").iter().zip(rl.as_array().expect("points")) {
+            for (p, rp) in l["points"]
+                .as_array()
+                .expect("points")
+                .iter()
+                .zip(rl.as_array().expect("points"))
+            {
                 let uv = roi.to_normalised([p[0].as_f64().expect("x"), p[1].as_f64().expect("z")]);
                 for (a, b) in uv.iter().zip(rp.as_array().expect("uv")) {
                     control = control.max((a - b.as_f64().expect("number")).abs());
@@ -319,20 +404,281 @@ fn parity() {
             .flatten()
             .zip(r["objects"]["classes"].as_array().expect("classes"))
         {
-            assert_eq!(o["class"].as_str(), Some(names[c.as_u64().expect("class") as usize].as_str()));
+            assert_eq!(
+                o["class"].as_str(),
+                Some(names[c.as_u64().expect("class") as usize].as_str())
+            );
         }
-        eprintln!("{name}: predict kept {} lanes and {objects} objects as the reference; control points within {control:.3e}", lanes.len());
+        eprintln!(
+            "{name}: predict kept {} lanes and {objects} objects as the reference; control points within {control:.3e}",
+            lanes.len()
+        );
         entry.insert("lanes_kept".into(), lanes.len().into());
         entry.insert("objects_kept".into(), objects.into());
         entry.insert("control_points_max_abs".into(), control.into());
-        assert!(control <= 1e-4, "{name}: control points differ by {control}");
+        assert!(
+            control <= 1e-4,
+            "{name}: control points differ by {control}"
+        );
         report.insert(name.to_owned(), entry.into());
     }
-    report.insert("worst_relative".into(), worst.into());
+    // ONNX: the imported network exported, run by ONNX Runtime on the first input,
+    // against the burn engine's scenes.
+    let first = inputs.lines().next().expect("an input");
+    let (name, rest) = first.split_once('=').expect("NAME=...");
+    let f: Vec<&str> = rest.split(',').collect();
+    let onnx_file = dir.join("stsu.onnx");
+    let checkpoint = dir.join("imported");
+    ok(bevgraph(&[
+        "export",
+        "--checkpoint",
+        s(&checkpoint),
+        "--format",
+        "onnx",
+        "--out",
+        s(&onnx_file),
+    ]));
+    let ort_pred = dir.join(format!("{name}.ort.jsonl"));
+    let cam = f[1..5].join(",");
+    let mut args = vec![
+        "predict",
+        "--engine",
+        "ort",
+        "--onnx",
+        s(&onnx_file),
+        "--checkpoint",
+        s(&checkpoint),
+        "--images",
+        f[0],
+        "--camera",
+        &cam,
+        "--out",
+        s(&ort_pred),
+    ];
+    if f[5] == "1" {
+        args.push("--left-hand-traffic");
+    }
+    ok(bevgraph(&args));
+    let scene = |p: &Path| -> Value {
+        serde_json::from_str(
+            std::fs::read_to_string(p)
+                .expect("pred")
+                .lines()
+                .next()
+                .expect("a scene"),
+        )
+        .expect("scene")
+    };
+    let (burn_scene, ort_scene) = (scene(&dir.join(format!("{name}.jsonl"))), scene(&ort_pred));
+    let points = |v: &Value| -> Vec<f64> {
+        v["lanes"]
+            .as_array()
+            .expect("lanes")
+            .iter()
+            .flat_map(|l| l["points"].as_array().expect("points").iter())
+            .flat_map(|p| {
+                p.as_array()
+                    .expect("point")
+                    .iter()
+                    .map(|x| x.as_f64().expect("number"))
+            })
+            .collect()
+    };
+    let (pb, po) = (points(&burn_scene), points(&ort_scene));
+    assert_eq!(
+        pb.len(),
+        po.len(),
+        "ONNX Runtime keeps the lanes burn keeps"
+    );
+    assert_eq!(
+        burn_scene["objects"].as_array().map_or(0, Vec::len),
+        ort_scene["objects"].as_array().map_or(0, Vec::len),
+        "ONNX Runtime keeps the objects burn keeps"
+    );
+    let ort_metres = pb
+        .iter()
+        .zip(&po)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    eprintln!("{name}: ONNX Runtime's control points within {ort_metres:.3e} m of burn's");
+    assert!(
+        ort_metres < 5e-3,
+        "ONNX Runtime's control points differ by {ort_metres} m"
+    );
+    report.insert(
+        "onnx_runtime_control_points_max_abs_m".into(),
+        ort_metres.into(),
+    );
+    report.insert("worst_fraction_of_bound".into(), worst.into());
+    // Per output, the largest of each figure over the inputs.
+    let mut summary = serde_json::Map::new();
+    for what in [
+        "lane_logits",
+        "lane_control",
+        "lane_endpoints",
+        "assoc_features",
+        "assoc_all",
+        "object_logits",
+        "object_boxes",
+    ] {
+        let mut m = serde_json::Map::new();
+        for figure in [
+            "max_abs_vs_reference",
+            "max_abs_vs_float64",
+            "reference_float32_error",
+        ] {
+            let v = report
+                .values()
+                .filter_map(|e| e.get(what)?.get(figure)?.as_f64())
+                .fold(0.0, f64::max);
+            m.insert(figure.into(), v.into());
+        }
+        summary.insert(what.into(), m.into());
+    }
+    let control = report
+        .values()
+        .filter_map(|e| e.get("control_points_max_abs")?.as_f64())
+        .fold(0.0, f64::max);
+    summary.insert("control_points_max_abs".into(), control.into());
+    summary.insert(
+        "inputs".into(),
+        inputs.lines().filter(|l| !l.is_empty()).count().into(),
+    );
+    report.insert("summary".into(), summary.into());
     std::fs::write(
         dir.join("parity.json"),
         serde_json::to_string_pretty(&Value::Object(report)).expect("json"),
     )
     .expect("parity.json");
-    assert!(worst <= 1e-4, "outputs differ by up to {worst} (relative)");
+    assert!(worst <= 1.0, "an output differs by {worst} times its bound");
+}
+
+/// The reference's BEV positional encoding (its `PositionEmbeddingSine` with `bev=True`,
+/// `abs_bev=True` on the 28 x 50 map of an 800 x 448 input) and its post-processed boxes,
+/// from the committed fixture the parity script writes with the reference code.
+#[test]
+fn reference_bev_encoding_and_boxes_match_the_fixture() {
+    let path = testkit::testdata("stsu-reference/fixture.json");
+    let fx: Value = serde_json::from_str(&std::fs::read_to_string(&path).expect("fixture"))
+        .expect("fixture JSON");
+    let channels: Vec<usize> = fx["channels"]
+        .as_array()
+        .expect("channels")
+        .iter()
+        .map(|c| c.as_u64().expect("channel") as usize)
+        .collect();
+    let cfg = StsuConfig::stsu_reference();
+    let pe = cfg.position.init(cfg.transformer.d_model);
+    let dev = Device::flex();
+    let floats = |v: &Value| -> Vec<f32> {
+        v.as_array()
+            .expect("numbers")
+            .iter()
+            .map(|x| x.as_f64().expect("number") as f32)
+            .collect()
+    };
+    let bev = fx["bev"].as_array().expect("bev");
+    assert!(bev.len() >= 2, "encodings of at least two cameras");
+    for entry in bev {
+        let k = floats(&entry["intrinsics_800x448"]);
+        let intrinsics = Tensor::<2>::from_data(TensorData::new(k.clone(), [1, 4]), &dev);
+        // The camera height given is not 1.7 m: the preset must use 1.7 m whatever it says.
+        let height = Tensor::<1>::from_floats([1.51], &dev);
+        let pos = host(pe.forward([28, 50], [448, 800], intrinsics, height));
+        let plane = 28 * 50;
+        for (half, name) in [(128, "depth"), (192, "lateral")] {
+            let theirs = floats(&entry[name]);
+            let ours: Vec<f32> = channels
+                .iter()
+                .flat_map(|&c| pos[(half + c) * plane..(half + c + 1) * plane].to_vec())
+                .collect();
+            let (abs, _) = diff(&ours, &theirs);
+            assert!(abs < 1e-4, "{} {name}: {abs}", entry["input"]);
+        }
+    }
+    // Boxes: the scene's box has the centre, the side lengths and the heading of the
+    // reference's corners (a parallelogram in metres; see model::reference_box).
+    let roi = cfg.postprocess.roi();
+    let boxes = fx["boxes"].as_array().expect("boxes");
+    assert!(!boxes.is_empty());
+    for b in boxes {
+        let raw = floats(&b["raw"]);
+        let raw: [f64; 5] = std::array::from_fn(|i| f64::from(raw[i]));
+        let ours = model::reference_box(raw, &roi);
+        let corners: Vec<[f64; 2]> = b["corners"]
+            .as_array()
+            .expect("corners")
+            .iter()
+            .map(|c| {
+                let c = floats(c);
+                roi.to_metres([f64::from(c[0]), f64::from(c[1])])
+            })
+            .collect();
+        let centre = [0, 1].map(|i| corners.iter().map(|c| c[i]).sum::<f64>() / 4.0);
+        let side = |a: usize, b: usize| {
+            (corners[a][0] - corners[b][0]).hypot(corners[a][1] - corners[b][1])
+        };
+        let (long, short) = (side(0, 3), side(0, 1));
+        let mut want = [long, short];
+        want.sort_by(f64::total_cmp);
+        let mut got = [ours.length, ours.width];
+        got.sort_by(f64::total_cmp);
+        for i in 0..2 {
+            assert!(
+                (ours.center[i] - centre[i]).abs() < 1e-3,
+                "{b}: centre {:?} vs {centre:?}",
+                ours.center
+            );
+            assert!(
+                (got[i] - want[i]).abs() < 1e-3 * want[i].max(1.0),
+                "{b}: sides {got:?} vs {want:?}"
+            );
+        }
+    }
+}
+
+/// The reference's `deeplab.pth` layout (the bare state dict of its `SPPNet`: `encoder.*`,
+/// `spp.*`, and a segmentation decoder and classifier STSU does not use) loads into an
+/// Xception-65 backbone and the separable ASPP; shapes here are those of the narrowed test
+/// layout, keys those of the manifest.
+#[test]
+fn deeplab_checkpoint_initialises_the_backbone() {
+    let t = "stsu_reference::deeplab_checkpoint_initialises_the_backbone";
+    let dev = Device::flex();
+    let mut net = StsuConfig::tiny_reference().init(&dev);
+    let expected = parameter_shapes(&net);
+    let keys: Vec<String> = manifest().into_iter().map(|e| e.0).collect();
+    let mut file_keys = serde_json::Map::new();
+    for target in plan(&keys).targets {
+        let Some(key) = target.source.strip_prefix("backbone.0.") else {
+            continue;
+        };
+        assert_eq!(target.transform, Transform::Copy, "{key}");
+        let shape = &expected[&target.path];
+        file_keys.insert(key.to_owned(), serde_json::json!(shape));
+    }
+    let n = file_keys.len();
+    file_keys.insert("decoder.conv.weight".into(), serde_json::json!([48, 256, 1, 1]));
+    file_keys.insert("logits.bias".into(), serde_json::json!([19]));
+    let tmp = tempfile::tempdir().expect("tmp");
+    let shapes = tmp.path().join("shapes.json");
+    std::fs::write(&shapes, Value::Object(file_keys).to_string()).expect("write");
+    let Some(file) = torch_file(
+        t,
+        tmp.path(),
+        "deeplab.pth",
+        &format!(
+            "import json\ntorch.manual_seed(0)\nsd = {{k: torch.randn(s) for k, s in json.load(open({:?})).items()}}",
+            s(&shapes)
+        ),
+    ) else {
+        return;
+    };
+    let report = model::pretrained::load_backbone(&mut net, &file).expect("loads");
+    assert_eq!(report.applied, n, "every backbone and ASPP parameter");
+    assert!(report.skipped.iter().any(|k| k == "logits.bias"), "{:?}", report.skipped);
+    // Another backbone refuses it, naming the file.
+    let mut other = StsuConfig::tiny().init(&dev);
+    let e = model::pretrained::load_backbone(&mut other, &file).expect_err("a ResNet");
+    assert!(e.to_string().contains("deeplab.pth"), "{e}");
 }

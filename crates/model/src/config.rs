@@ -4,7 +4,9 @@ use std::fmt;
 
 use burn::prelude::*;
 
-use crate::backbone::{BackboneConfig, BlockKind, MobileNetV2Config, ResNetConfig, Xception65Config};
+use crate::backbone::{
+    BackboneConfig, BlockKind, MobileNetV2Config, ResNetConfig, Xception65Config,
+};
 use crate::head::{AsppConfig, DeepLabHeadConfig};
 use crate::heads::{LaneHeadConfig, ObjectHeadConfig};
 use crate::position::{PositionEncodingConfig, PositionEncodingKind};
@@ -200,9 +202,10 @@ impl StsuConfig {
     /// 0.3 or more, its box parameters).
     pub fn stsu_reference() -> Self {
         Self::new(BackboneConfig::Xception65(Xception65Config::new()))
-            .with_head(DeepLabHeadConfig::new().with_aspp(
-                AsppConfig::new().with_separable(true).with_dropout(0.0),
-            ))
+            .with_head(
+                DeepLabHeadConfig::new()
+                    .with_aspp(AsppConfig::new().with_separable(true).with_dropout(0.0)),
+            )
             .with_position(
                 PositionEncodingConfig::new()
                     .with_kind(PositionEncodingKind::ReferenceSplit)
@@ -233,6 +236,33 @@ impl StsuConfig {
                     .with_reference_boxes(true),
             )
             .with_input_resize(InputResize::OpencvBilinear)
+    }
+
+    /// The [`StsuConfig::stsu_reference`] layout (Xception-65, the separable ASPP, the
+    /// reference split encoding at a fixed 1.7 m, 3 lane logits, the endpoint head, the
+    /// reference's box convention and input) narrowed for tests: channels / 16, `d_model`
+    /// 32, 1 + 1 layers, 8 + 8 queries, a 64 x 112 input.
+    pub fn tiny_reference() -> Self {
+        let mut cfg = Self::stsu_reference();
+        cfg.backbone = BackboneConfig::Xception65(Xception65Config::new().with_width_divisor(16));
+        cfg.head.aspp.channels = 32;
+        cfg.transformer = cfg
+            .transformer
+            .with_d_model(32)
+            .with_d_ff(64)
+            .with_num_encoder_layers(1)
+            .with_num_decoder_layers(1);
+        cfg.num_lane_queries = 8;
+        cfg.num_object_queries = 8;
+        cfg.lane_head = cfg
+            .lane_head
+            .with_hidden(32)
+            .with_assoc_dim(16)
+            .with_assoc_hidden(32)
+            .with_classifier_hidden(32);
+        cfg.object_head = cfg.object_head.with_hidden(32);
+        cfg.input_size = [64, 112];
+        cfg
     }
 
     /// The preset called `name` (one of [`PRESETS`]).
@@ -516,7 +546,7 @@ mod tests {
         let err = StsuConfig::preset("huge").expect_err("unknown");
         assert_eq!(
             err.to_string(),
-            "unknown model preset \"huge\" (known: tiny, small, large)"
+            "unknown model preset \"huge\" (known: tiny, small, large, stsu-reference)"
         );
         assert_eq!(StsuConfig::large().transformer.num_encoder_layers, 4);
         assert_eq!(StsuConfig::small().transformer.num_decoder_layers, 3);

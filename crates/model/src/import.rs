@@ -88,7 +88,8 @@ pub fn plan<S: AsRef<str>>(keys: &[S]) -> Plan {
     let mut plan = Plan::default();
     for &key in &keys {
         if key.ends_with(".num_batches_tracked") {
-            plan.skipped.push((key.to_owned(), "batch-norm step counter"));
+            plan.skipped
+                .push((key.to_owned(), "batch-norm step counter"));
             continue;
         }
         let canonical = match key.strip_prefix(BACKBONE_TWIN) {
@@ -252,7 +253,10 @@ fn map_transformer(rest: &str) -> Option<Vec<(String, Transform)>> {
     use Transform::*;
     let one = |path: String, t: Transform| Some(vec![(path, t)]);
     if let Some(param) = rest.strip_prefix("decoder.norm.") {
-        return one(format!("transformer.decoder.norm.{}", layer_norm(param)?), Copy);
+        return one(
+            format!("transformer.decoder.norm.{}", layer_norm(param)?),
+            Copy,
+        );
     }
     let (stack, rest) = rest.split_once(".layers.")?;
     if !matches!(stack, "encoder" | "decoder") {
@@ -318,7 +322,9 @@ pub fn target_shape(t: Transform, shape: &[usize]) -> Result<Vec<usize>, String>
         (Transform::Transpose, [o, i]) => Ok(vec![*i, *o]),
         (Transform::InProjWeight(_), [three_d, d]) if *three_d == 3 * d => Ok(vec![*d, *d]),
         (Transform::InProjBias(_), [three_d]) if three_d % 3 == 0 => Ok(vec![three_d / 3]),
-        (t, s) => Err(format!("{t:?} needs a matrix (a [3 d, d] one for in_proj), got {s:?}")),
+        (t, s) => Err(format!(
+            "{t:?} needs a matrix (a [3 d, d] one for in_proj), got {s:?}"
+        )),
     }
 }
 
@@ -374,7 +380,8 @@ pub fn parameter_shapes<M: Module>(module: &M) -> BTreeMap<String, Vec<usize>> {
                 .map(String::as_str)
                 .filter(|s| !s.is_empty())
                 .collect();
-            self.out.insert(parts.join("."), param.lazy_shape().to_vec());
+            self.out
+                .insert(parts.join("."), param.lazy_shape().to_vec());
         }
     }
     let mut v = Shapes::default();
@@ -472,7 +479,11 @@ impl fmt::Display for ImportError {
                     Ok(())
                 };
                 list(f, "missing from the file", missing)?;
-                list(f, "keys of the file that are not the reference network's", unused)?;
+                list(
+                    f,
+                    "keys of the file that are not the reference network's",
+                    unused,
+                )?;
                 write!(
                     f,
                     "\n(--allow-partial imports it anyway, leaving the missing parameters random)"
@@ -594,7 +605,9 @@ pub fn import_deeplab(model: &mut Stsu, path: &Path) -> Result<ImportReport, Imp
     if !matches!(model.backbone, crate::backbone::Backbone::Xception65(_)) {
         return Err(ImportError::Read {
             path: path.to_path_buf(),
-            message: "a DeepLab (Xception-65) checkpoint needs a model with the Xception65 backbone".into(),
+            message:
+                "a DeepLab (Xception-65) checkpoint needs a model with the Xception65 backbone"
+                    .into(),
         });
     }
     let state = read_state_dict(path)?;
@@ -611,13 +624,22 @@ pub fn import_deeplab(model: &mut Stsu, path: &Path) -> Result<ImportReport, Imp
     let (unused, not_stsu): (Vec<String>, Vec<String>) = plan.unused.drain(..).partition(|k| {
         !(k.starts_with("backbone.0.decoder.") || k.starts_with("backbone.0.logits."))
     });
-    plan.skipped.extend(not_stsu.into_iter().map(|k| (k, "DeepLab decoder or classifier")));
+    plan.skipped.extend(
+        not_stsu
+            .into_iter()
+            .map(|k| (k, "DeepLab decoder or classifier")),
+    );
     plan.unused = unused;
     if !with_aspp {
-        let (aspp, rest): (Vec<Target>, Vec<Target>) =
-            plan.targets.drain(..).partition(|t| t.path.starts_with("head."));
+        let (aspp, rest): (Vec<Target>, Vec<Target>) = plan
+            .targets
+            .drain(..)
+            .partition(|t| t.path.starts_with("head."));
         plan.targets = rest;
-        plan.skipped.extend(aspp.into_iter().map(|t| (t.source, "ASPP of another layout")));
+        plan.skipped.extend(
+            aspp.into_iter()
+                .map(|t| (t.source, "ASPP of another layout")),
+        );
     }
     let (loaded, missing) = load_planned(model, path, &renamed, &plan, scope)?;
     if !missing.is_empty() || !plan.unused.is_empty() {
@@ -631,7 +653,11 @@ pub fn import_deeplab(model: &mut Stsu, path: &Path) -> Result<ImportReport, Imp
     Ok(ImportReport {
         file_tensors: state.len(),
         loaded,
-        skipped: plan.skipped.into_iter().map(|(k, why)| (strip(k), why)).collect(),
+        skipped: plan
+            .skipped
+            .into_iter()
+            .map(|(k, why)| (strip(k), why))
+            .collect(),
         not_imported: Vec::new(),
         unused: Vec::new(),
         missing: Vec::new(),
@@ -708,6 +734,10 @@ fn load_planned(
             message,
         });
     }
-    let missing = expected.keys().filter(|k| !set.contains(*k)).cloned().collect();
+    let missing = expected
+        .keys()
+        .filter(|k| !set.contains(*k))
+        .cloned()
+        .collect();
     Ok((set.len(), missing))
 }

@@ -125,7 +125,7 @@ fn folded_resnet_bottleneck_os8_equals_unfolded() {
 #[test]
 fn folded_reference_layout_equals_unfolded() {
     check(
-        &crate::common::tiny_reference(),
+        &StsuConfig::tiny_reference(),
         "the stsu-reference layout, narrowed (Xception-65, separable ASPP)",
     );
 }

@@ -376,7 +376,11 @@ impl Emitter {
         s: &model::backbone::SeparableConv,
         path: &str,
     ) -> Result<Val, ExportError> {
-        let x = if s.relu_first { self.relu(x) } else { x.clone() };
+        let x = if s.relu_first {
+            self.relu(x)
+        } else {
+            x.clone()
+        };
         let y = self.conv_bn_act(&x, &s.depthwise, &format!("{path}.depthwise"))?;
         self.conv_bn_act(&y, &s.pointwise, &format!("{path}.pointwise"))
     }

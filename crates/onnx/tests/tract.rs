@@ -37,13 +37,18 @@ fn the_tolerance_check_is_live() {
 
 #[test]
 fn tract_runs_the_exported_graph() {
-    // The tiny preset (ResNet, DETR's zero decoder target) and the demo model's layout
+    // The tiny preset (ResNet, DETR's zero decoder target), the demo model's layout
     // (MobileNetV2 with ReLU6, the ASPP's pooled branch, the query embeddings as target).
     let mut mnv2 = StsuConfig::tiny();
     mnv2.backbone = BackboneConfig::MobileNetV2(MobileNetV2Config::new().with_width_mult(0.25));
     mnv2.transformer.query_as_target = true;
     mnv2.input_size = [64, 112];
-    for (i, cfg) in [StsuConfig::tiny(), mnv2].iter().enumerate() {
+    // And the stsu-reference layout (Xception-65, the separable ASPP, the cumulative BEV
+    // encoding with its triangular sums and boolean masks).
+    for (i, cfg) in [StsuConfig::tiny(), mnv2, StsuConfig::tiny_reference()]
+        .iter()
+        .enumerate()
+    {
         check_in_tract(cfg, 81 + 10 * i as u64);
     }
 }

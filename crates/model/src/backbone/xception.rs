@@ -114,7 +114,13 @@ impl Xception65Config {
                 true,
             ));
         }
-        specs.push(block([728, 728, 1024, 1024], 1, exit[0], Shortcut::Conv, true));
+        specs.push(block(
+            [728, 728, 1024, 1024],
+            1,
+            exit[0],
+            Shortcut::Conv,
+            true,
+        ));
         specs.push(block(
             [1024, 1536, 1536, 2048],
             1,

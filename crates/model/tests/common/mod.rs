@@ -39,31 +39,3 @@ pub fn input(cfg: &StsuConfig, left: &[bool], device: &Device, seed: u64) -> Sts
 pub fn max_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
     (a - b).abs().max().into_scalar::<f32>()
 }
-
-/// The `stsu-reference` preset's layout (Xception-65, the separable ASPP, the reference
-/// split encoding at a fixed 1.7 m, 3 lane logits, the endpoint head, the reference's box
-/// convention) narrowed for tests: channels / 16, `d_model` 32, 1 + 1 layers, 8 + 8
-/// queries, a 64 x 112 input.
-pub fn tiny_reference() -> StsuConfig {
-    use model::backbone::{BackboneConfig, Xception65Config};
-    let mut cfg = StsuConfig::stsu_reference();
-    cfg.backbone = BackboneConfig::Xception65(Xception65Config::new().with_width_divisor(16));
-    cfg.head.aspp.channels = 32;
-    cfg.transformer = cfg
-        .transformer
-        .with_d_model(32)
-        .with_d_ff(64)
-        .with_num_encoder_layers(1)
-        .with_num_decoder_layers(1);
-    cfg.num_lane_queries = 8;
-    cfg.num_object_queries = 8;
-    cfg.lane_head = cfg
-        .lane_head
-        .with_hidden(32)
-        .with_assoc_dim(16)
-        .with_assoc_hidden(32)
-        .with_classifier_hidden(32);
-    cfg.object_head = cfg.object_head.with_hidden(32);
-    cfg.input_size = [64, 112];
-    cfg
-}
