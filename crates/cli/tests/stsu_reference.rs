@@ -658,7 +658,10 @@ fn deeplab_checkpoint_initialises_the_backbone() {
         file_keys.insert(key.to_owned(), serde_json::json!(shape));
     }
     let n = file_keys.len();
-    file_keys.insert("decoder.conv.weight".into(), serde_json::json!([48, 256, 1, 1]));
+    file_keys.insert(
+        "decoder.conv.weight".into(),
+        serde_json::json!([48, 256, 1, 1]),
+    );
     file_keys.insert("logits.bias".into(), serde_json::json!([19]));
     let tmp = tempfile::tempdir().expect("tmp");
     let shapes = tmp.path().join("shapes.json");
@@ -676,7 +679,11 @@ fn deeplab_checkpoint_initialises_the_backbone() {
     };
     let report = model::pretrained::load_backbone(&mut net, &file).expect("loads");
     assert_eq!(report.applied, n, "every backbone and ASPP parameter");
-    assert!(report.skipped.iter().any(|k| k == "logits.bias"), "{:?}", report.skipped);
+    assert!(
+        report.skipped.iter().any(|k| k == "logits.bias"),
+        "{:?}",
+        report.skipped
+    );
     // Another backbone refuses it, naming the file.
     let mut other = StsuConfig::tiny().init(&dev);
     let e = model::pretrained::load_backbone(&mut other, &file).expect_err("a ResNet");
