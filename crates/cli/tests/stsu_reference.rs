@@ -185,6 +185,23 @@ fn bad_checkpoints_are_refused_naming_the_file_and_key() {
         e.contains("[256, 128, 1, 1]") && e.contains("[256, 256, 1, 1]"),
         "{e}"
     );
+    // The legacy format (PyTorch < 1.6) is read as well: the same error.
+    let legacy = torch_file(
+        t,
+        tmp.path(),
+        "legacy.pth",
+        "sd = {'model': {'input_proj.weight': torch.zeros(256, 128, 1, 1)}}\n_save = torch.save\ntorch.save = lambda o, p: _save(o, p, _use_new_zipfile_serialization=False)",
+    )
+    .expect("torch");
+    let bytes = std::fs::read(&legacy).expect("read");
+    assert!(!bytes.starts_with(b"PK"), "not a zip file");
+    let e = import_err(&legacy, &out);
+    assert!(
+        e.contains("legacy.pth")
+            && e.contains("input_proj.weight")
+            && e.contains("[256, 128, 1, 1]"),
+        "{e}"
+    );
     // A pickle that is not a state dict.
     let list = torch_file(t, tmp.path(), "list.pth", "sd = [1, 2, 'three']").expect("torch");
     let e = import_err(&list, &out);

@@ -152,7 +152,7 @@ pub fn read_config(path: &Path) -> Result<StsuConfig, CheckpointError> {
 }
 
 fn parse_config(path: &Path, text: &[u8]) -> Result<StsuConfig, CheckpointError> {
-    let config = StsuConfig::load_binary(text).map_err(|e| CheckpointError::Config {
+    let config = StsuConfig::load_compatible(text).map_err(|e| CheckpointError::Config {
         path: path.to_path_buf(),
         message: config_parse_message(text, &e),
     })?;

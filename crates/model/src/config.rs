@@ -16,6 +16,18 @@ use crate::transformer::TransformerConfig;
 /// The names [`StsuConfig::preset`] knows.
 pub const PRESETS: [&str; 4] = ["tiny", "small", "large", "stsu-reference"];
 
+/// Settings added to [`StsuConfig`] after checkpoints were first written, as
+/// `(path of the object, field, JSON value)`: the value gives the behaviour from before the
+/// setting existed. [`StsuConfig::load_compatible`] fills them in.
+pub const CONFIG_ADDITIONS: [(&str, &str, &str); 6] = [
+    ("head.aspp", "separable", "false"),
+    ("position", "fixed_camera_height", "null"),
+    ("lane_head", "num_logits", "2"),
+    ("lane_head", "endpoints", "false"),
+    ("postprocess", "reference_boxes", "false"),
+    ("", "input_resize", "\"Triangle\""),
+];
+
 /// How an image of another size is brought to the network's input size.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
 pub enum InputResize {
@@ -263,6 +275,32 @@ impl StsuConfig {
         cfg.object_head = cfg.object_head.with_hidden(32);
         cfg.input_size = [64, 112];
         cfg
+    }
+
+    /// Reads a config written by any bevgraph version (a checkpoint's `config.json`, an
+    /// ONNX file's metadata): settings added since are filled in with the values that
+    /// reproduce the older behaviour ([`CONFIG_ADDITIONS`]), then the JSON is read as
+    /// burn's `Config::load_binary` reads it (every field present).
+    ///
+    /// # Errors
+    /// burn's error for text that is not a config of this shape.
+    pub fn load_compatible(text: &[u8]) -> Result<Self, burn::config::ConfigError> {
+        let Ok(mut value) = serde_json::from_slice::<serde_json::Value>(text) else {
+            return Self::load_binary(text);
+        };
+        for (path, field, default) in CONFIG_ADDITIONS {
+            let pointer: String = path
+                .split('.')
+                .filter(|p| !p.is_empty())
+                .map(|p| format!("/{p}"))
+                .collect();
+            if let Some(object) = value.pointer_mut(&pointer).and_then(|n| n.as_object_mut()) {
+                object
+                    .entry(field)
+                    .or_insert_with(|| serde_json::from_str(default).unwrap_or_default());
+            }
+        }
+        Self::load_binary(value.to_string().as_bytes())
     }
 
     /// The preset called `name` (one of [`PRESETS`]).
@@ -550,6 +588,37 @@ mod tests {
         );
         assert_eq!(StsuConfig::large().transformer.num_encoder_layers, 4);
         assert_eq!(StsuConfig::small().transformer.num_decoder_layers, 3);
+    }
+
+    #[test]
+    fn configs_written_before_a_setting_existed_still_load() {
+        let cfg = StsuConfig::tiny();
+        let mut json: serde_json::Value =
+            serde_json::from_str(&burn::config::config_to_json(&cfg)).expect("JSON");
+        for (path, field, _) in CONFIG_ADDITIONS {
+            let pointer: String = path
+                .split('.')
+                .filter(|p| !p.is_empty())
+                .map(|p| format!("/{p}"))
+                .collect();
+            let node = json.pointer_mut(&pointer).expect("the path exists");
+            assert!(
+                node.as_object_mut()
+                    .expect("an object")
+                    .remove(field)
+                    .is_some()
+            );
+        }
+        let old = json.to_string();
+        assert!(
+            StsuConfig::load_binary(old.as_bytes()).is_err(),
+            "burn alone refuses it"
+        );
+        let back = StsuConfig::load_compatible(old.as_bytes()).expect("loads");
+        assert_eq!(
+            burn::config::config_to_json(&back),
+            burn::config::config_to_json(&cfg)
+        );
     }
 
     #[test]

@@ -70,7 +70,7 @@ mod stsu;
 pub mod transformer;
 
 pub use boxes::BoxParams;
-pub use config::{ConfigError, InputResize, PRESETS, StsuConfig};
+pub use config::{CONFIG_ADDITIONS, ConfigError, InputResize, PRESETS, StsuConfig};
 pub use input::{SampleCamera, StsuInput};
 pub use output::{LaneOutput, ObjectOutput, StsuOutput};
 pub use params::num_trainable_params;

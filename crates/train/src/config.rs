@@ -564,7 +564,7 @@ fn resolve_model(m: &ModelSection, path: &Path) -> Result<StsuConfig, ConfigErro
             StsuConfig::preset(name).map_err(|e| invalid("model.preset", e.to_string()))?
         }
         (None, Some(full)) => {
-            let cfg = StsuConfig::load_binary(full.to_string().as_bytes())
+            let cfg = StsuConfig::load_compatible(full.to_string().as_bytes())
                 .map_err(|e| invalid("model.full", e.to_string()))?;
             let back: Value =
                 serde_json::from_str(&burn::config::config_to_json(&cfg)).unwrap_or(Value::Null);
