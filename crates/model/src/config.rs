@@ -28,6 +28,14 @@ pub const CONFIG_ADDITIONS: [(&str, &str, &str); 6] = [
     ("", "input_resize", "\"Triangle\""),
 ];
 
+/// A dotted path of [`CONFIG_ADDITIONS`] (`""` the top level) as a JSON pointer.
+fn json_pointer(path: &str) -> String {
+    path.split('.')
+        .filter(|p| !p.is_empty())
+        .map(|p| format!("/{p}"))
+        .collect()
+}
+
 /// How an image of another size is brought to the network's input size.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
 pub enum InputResize {
@@ -289,12 +297,10 @@ impl StsuConfig {
             return Self::load_binary(text);
         };
         for (path, field, default) in CONFIG_ADDITIONS {
-            let pointer: String = path
-                .split('.')
-                .filter(|p| !p.is_empty())
-                .map(|p| format!("/{p}"))
-                .collect();
-            if let Some(object) = value.pointer_mut(&pointer).and_then(|n| n.as_object_mut()) {
+            if let Some(object) = value
+                .pointer_mut(&json_pointer(path))
+                .and_then(|n| n.as_object_mut())
+            {
                 object
                     .entry(field)
                     .or_insert_with(|| serde_json::from_str(default).unwrap_or_default());
@@ -596,12 +602,9 @@ mod tests {
         let mut json: serde_json::Value =
             serde_json::from_str(&burn::config::config_to_json(&cfg)).expect("JSON");
         for (path, field, _) in CONFIG_ADDITIONS {
-            let pointer: String = path
-                .split('.')
-                .filter(|p| !p.is_empty())
-                .map(|p| format!("/{p}"))
-                .collect();
-            let node = json.pointer_mut(&pointer).expect("the path exists");
+            let node = json
+                .pointer_mut(&json_pointer(path))
+                .expect("the path exists");
             assert!(
                 node.as_object_mut()
                     .expect("an object")

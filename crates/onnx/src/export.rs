@@ -663,10 +663,7 @@ impl Emitter {
         if pe.cumulative {
             return cumulative_bev(g, pe, [h, w], &fx, &cx, &cy, &cam);
         }
-        let rows: Vec<f32> = (0..h).map(|v| v as f32).collect();
-        let cols: Vec<f32> = (0..w).map(|v| v as f32).collect();
-        let rows = g.constant("position.rows", &[1, h, 1], &rows);
-        let cols = g.constant("position.cols", &[1, 1, w], &cols);
+        let (rows, cols) = cell_indices(g, [h, w]);
         let down = g.binary("Sub", &rows, &cy);
         let down = g.binary("Div", &down, &fy); // [B, h, 1]
         let across = g.binary("Sub", &cols, &cx);
@@ -698,12 +695,7 @@ impl Emitter {
         let full = g.shape_of(&t_x);
         let t_z = g.expand(&t_z, &full, t_x.shape.clone());
         let t_x = g.select(&below, &t_x, &above);
-        let two_pi = g.scalar((2.0 * PI) as f32);
-        let t_z = g.binary("Mul", &t_z, &two_pi);
-        let t_x = g.binary("Mul", &t_x, &two_pi);
-        let ez = sine_encode(g, &t_z, f, pe.temperature);
-        let ex = sine_encode(g, &t_x, f, pe.temperature);
-        g.concat(&[&ez, &ex], 1)
+        bev_sines(g, &t_z, &t_x, f, pe.temperature)
     }
 
     /// The decoder queries `[B, N + M, d]`: the right- or left-hand set per sample.
@@ -951,10 +943,7 @@ fn cumulative_bev(
     cam: &Val,
 ) -> Val {
     let f = pe.bev_channels / 2;
-    let rows: Vec<f32> = (0..h).map(|v| v as f32).collect();
-    let cols: Vec<f32> = (0..w).map(|v| v as f32).collect();
-    let rows = g.constant("position.rows", &[1, h, 1], &rows);
-    let cols = g.constant("position.cols", &[1, 1, w], &cols);
+    let (rows, cols) = cell_indices(g, [h, w]);
     let num = g.binary("Mul", cam, fx);
     let den = g.binary("Sub", &rows, cy);
     let tenth = g.scalar(0.1);
@@ -1006,12 +995,28 @@ fn cumulative_bev(
     let removed = g.expand(&removed, &full, across.shape.clone());
     let down = g.select(&removed, &one, &down);
     let across = g.select(&removed, &one, &across);
+    bev_sines(g, &down, &across, f, pe.temperature)
+}
+
+/// The BEV encoding's channels from its normalised coordinates `[B, h, w]`: both times
+/// `2 pi`, sine-encoded into `f` channels each, depth first.
+fn bev_sines(g: &mut Graph, t_z: &Val, t_x: &Val, f: usize, temperature: f64) -> Val {
     let two_pi = g.scalar((2.0 * PI) as f32);
-    let t_z = g.binary("Mul", &down, &two_pi);
-    let t_x = g.binary("Mul", &across, &two_pi);
-    let ez = sine_encode(g, &t_z, f, pe.temperature);
-    let ex = sine_encode(g, &t_x, f, pe.temperature);
+    let t_z = g.binary("Mul", t_z, &two_pi);
+    let t_x = g.binary("Mul", t_x, &two_pi);
+    let ez = sine_encode(g, &t_z, f, temperature);
+    let ex = sine_encode(g, &t_x, f, temperature);
     g.concat(&[&ez, &ex], 1)
+}
+
+/// The row and column indices of a `h x w` map as constants `[1, h, 1]` and `[1, 1, w]`.
+fn cell_indices(g: &mut Graph, [h, w]: [usize; 2]) -> (Val, Val) {
+    let rows: Vec<f32> = (0..h).map(|v| v as f32).collect();
+    let cols: Vec<f32> = (0..w).map(|v| v as f32).collect();
+    (
+        g.constant("position.rows", &[1, h, 1], &rows),
+        g.constant("position.cols", &[1, 1, w], &cols),
+    )
 }
 
 /// The model's sine encoding of `t [B, h, w]` into `[B, f, h, w]`: channel `2k` is

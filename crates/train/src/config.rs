@@ -31,7 +31,6 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::config::Config as _;
 use model::StsuConfig;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;

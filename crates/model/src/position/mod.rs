@@ -236,12 +236,7 @@ impl PositionEncoding {
                 1,
             );
         }
-        let rows = Tensor::<1, Int>::arange(0..h as i64, &device)
-            .float()
-            .reshape([1, h, 1]);
-        let cols = Tensor::<1, Int>::arange(0..w as i64, &device)
-            .float()
-            .reshape([1, 1, w]);
+        let (rows, cols) = cell_indices([h, w], &device);
         let down = (rows - cy) / fy; // [B, H, 1]
         let across = (cols - cx) / fx; // [B, 1, W]
         let below = down.clone().greater_elem(0.0);
@@ -284,12 +279,7 @@ impl PositionEncoding {
     ) -> (Tensor<3>, Tensor<3>) {
         let [b, _, _] = fx.dims();
         let device = fx.device();
-        let rows = Tensor::<1, Int>::arange(0..h as i64, &device)
-            .float()
-            .reshape([1, h, 1]);
-        let cols = Tensor::<1, Int>::arange(0..w as i64, &device)
-            .float()
-            .reshape([1, 1, w]);
+        let (rows, cols) = cell_indices([h, w], &device);
         let z = camera_height.reshape([b, 1, 1]) * fx.clone() / (rows - cy + 0.1); // [B, H, 1]
         let x = (z.clone() * cols - cx * z.clone()) / fx; // [B, H, W]
         let removed = z
@@ -315,6 +305,17 @@ impl PositionEncoding {
             across.mask_fill(removed, 1.0) * scale,
         )
     }
+}
+
+/// The row indices `[1, H, 1]` and column indices `[1, 1, W]` of a feature map, as floats.
+fn cell_indices([h, w]: [usize; 2], device: &Device) -> (Tensor<3>, Tensor<3>) {
+    let rows = Tensor::<1, Int>::arange(0..h as i64, device)
+        .float()
+        .reshape([1, h, 1]);
+    let cols = Tensor::<1, Int>::arange(0..w as i64, device)
+        .float()
+        .reshape([1, 1, w]);
+    (rows, cols)
 }
 
 #[cfg(test)]
