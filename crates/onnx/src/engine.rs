@@ -11,7 +11,7 @@ use ort::session::builder::GraphOptimizationLevel;
 use ort::value::Tensor as OrtTensor;
 use prost::Message;
 
-use crate::export::{INPUTS, META_CONFIG, META_INPUT_SIZE, OUTPUTS};
+use crate::export::{ENDPOINTS_OUTPUT, INPUTS, META_CONFIG, META_INPUT_SIZE, OUTPUTS};
 use crate::proto::ModelProto;
 
 /// The library file name `scripts/fetch-onnxruntime.sh` unpacks.
@@ -277,7 +277,8 @@ impl OrtEngine {
     }
 
     /// Runs a batch given as host arrays and returns the six outputs as host arrays
-    /// (shape, row-major data) in the order of [`OUTPUTS`].
+    /// (shape, row-major data) in the order of [`OUTPUTS`], then [`ENDPOINTS_OUTPUT`] when
+    /// the graph has it.
     ///
     /// # Shapes
     /// - `images`: `B x 3 x H x W` RGB in `[0, 1]` (`H x W` = [`OrtEngine::input_size`])
@@ -313,10 +314,13 @@ impl OrtEngine {
             INPUTS[3] => OrtTensor::from_array(([b], left_hand_traffic)).map_err(rt)?,
         ];
         let outputs = self.session.run(inputs).map_err(rt)?;
-        OUTPUTS
+        let names = OUTPUTS
             .iter()
+            .copied()
+            .chain(outputs.get(ENDPOINTS_OUTPUT).map(|_| ENDPOINTS_OUTPUT));
+        names
             .map(|name| {
-                let (shape, data) = outputs[*name].try_extract_tensor::<f32>().map_err(rt)?;
+                let (shape, data) = outputs[name].try_extract_tensor::<f32>().map_err(rt)?;
                 let shape: Vec<usize> = shape.iter().map(|&d| d as usize).collect();
                 Ok((shape, data.to_vec()))
             })
@@ -378,13 +382,24 @@ fn with_cuda(
 /// Host arrays in [`OUTPUTS`] order to [`StsuOutput`].
 fn to_output(outs: Vec<HostArray>, device: &Device) -> Result<StsuOutput, OrtError> {
     const RANKS: [usize; 6] = [3, 4, 3, 3, 3, 3];
-    if outs.len() != RANKS.len() {
+    if !(RANKS.len()..=RANKS.len() + 1).contains(&outs.len()) {
         return Err(OrtError::Runtime(format!(
-            "expected {} outputs, got {}",
+            "expected {} outputs (and {ENDPOINTS_OUTPUT}), got {}",
             RANKS.len(),
             outs.len()
         )));
     }
+    let endpoints = match outs.get(RANKS.len()) {
+        Some((s, d)) if s.len() == 4 && s.iter().product::<usize>() == d.len() => Some(
+            Tensor::<4>::from_data(TensorData::new(d.clone(), [s[0], s[1], s[2], s[3]]), device),
+        ),
+        Some((s, _)) => {
+            return Err(OrtError::Runtime(format!(
+                "output {ENDPOINTS_OUTPUT}: expected rank 4, got shape {s:?}"
+            )));
+        }
+        None => None,
+    };
     for ((s, d), (rank, name)) in outs.iter().zip(RANKS.into_iter().zip(OUTPUTS)) {
         if s.len() != rank || s.iter().product::<usize>() != d.len() {
             return Err(OrtError::Runtime(format!(
@@ -412,7 +427,7 @@ fn to_output(outs: Vec<HostArray>, device: &Device) -> Result<StsuOutput, OrtErr
     Ok(StsuOutput {
         lanes: LaneOutput {
             logits,
-            endpoints: None,
+            endpoints,
             control,
             assoc_features,
             assoc_logits,

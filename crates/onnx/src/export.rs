@@ -40,6 +40,9 @@ pub const OUTPUTS: [&str; 6] = [
     "object_logits",
     "object_boxes",
 ];
+/// The extra output of a network with the reference code's endpoint head (after
+/// [`OUTPUTS`]): `lane_endpoints [B, N, 2, 2]`.
+pub const ENDPOINTS_OUTPUT: &str = "lane_endpoints";
 /// Metadata key holding the model's resolved [`StsuConfig`] (burn Config JSON).
 pub const META_CONFIG: &str = "bevgraph.config";
 /// Metadata key holding the input size the graph was exported for, `"HxW"`.
@@ -222,17 +225,25 @@ pub fn export(
         "boxes: u, v, long side, short side, yaw",
     ];
     let values = [lanes.0, lanes.1, lanes.2, lanes.3, objects.0, objects.1];
-    let outputs = values
+    let output = |(v, name, doc): (Val, &str, &str)| {
+        let mut dims: Vec<Option<usize>> = v.shape.iter().map(|&s| Some(s)).collect();
+        dims[0] = None;
+        let info = value_info(name, float, &dims, doc);
+        (v, info)
+    };
+    let mut outputs: Vec<_> = values
         .into_iter()
         .zip(OUTPUTS)
         .zip(docs)
-        .map(|((v, name), doc)| {
-            let mut dims: Vec<Option<usize>> = v.shape.iter().map(|&s| Some(s)).collect();
-            dims[0] = None;
-            let info = value_info(name, float, &dims, doc);
-            (v, info)
-        })
+        .map(|((v, name), doc)| output((v, name, doc)))
         .collect();
+    if let Some(endpoints) = lanes.4 {
+        outputs.push(output((
+            endpoints,
+            ENDPOINTS_OUTPUT,
+            "centerline end points (start, end), (u, v) normalised BEV: the reference code's endpoint head",
+        )));
+    }
     let (graph, stats) = e.g.finish("stsu", inputs, outputs);
     let meta = |k: &str, v: String| StringStringEntryProto {
         key: Some(k.to_owned()),
@@ -861,8 +872,12 @@ impl Emitter {
         Ok(y)
     }
 
-    /// `(logits, control, assoc_features, assoc_logits)`.
-    fn lane_head(&mut self, hs: &Val, l: &LaneHead) -> Result<(Val, Val, Val, Val), ExportError> {
+    /// `(logits, control, assoc_features, assoc_logits, endpoints if the head has them)`.
+    fn lane_head(
+        &mut self,
+        hs: &Val,
+        l: &LaneHead,
+    ) -> Result<(Val, Val, Val, Val, Option<Val>), ExportError> {
         let p = "lane_head";
         let n = hs.shape[1] as i64;
         let logits = self.mlp(hs, &l.class_embed, 0, &format!("{p}.class_embed"))?;
@@ -913,7 +928,15 @@ impl Emitter {
             pre
         };
         let assoc = self.g.reshape(&out, &[0, n, n]);
-        Ok((logits, control, features, assoc))
+        let endpoints = match &l.endpoint_embed {
+            Some(mlp) => {
+                let e = self.mlp(hs, mlp, 0, &format!("{p}.endpoint_embed"))?;
+                let e = self.g.unary("Sigmoid", &e);
+                Some(self.g.reshape(&e, &[0, n, 2, 2]))
+            }
+            None => None,
+        };
+        Ok((logits, control, features, assoc, endpoints))
     }
 
     /// `(logits, boxes)`.

@@ -46,8 +46,8 @@ pub use engine::{
     EngineOptions, HostArray, OrtEngine, OrtError, default_library_path, gemm_gflops,
 };
 pub use export::{
-    AttentionOps, ExportOptions, Exported, INPUTS, IR_VERSION, META_CONFIG, META_FLOPS,
-    META_INPUT_SIZE, OPSET, OUTPUTS, export, matmul_model,
+    AttentionOps, ENDPOINTS_OUTPUT, ExportOptions, Exported, INPUTS, IR_VERSION, META_CONFIG,
+    META_FLOPS, META_INPUT_SIZE, OPSET, OUTPUTS, export, matmul_model,
 };
 pub use fold::{ConvWeights, conv_weights};
 pub use graph::GraphStats;

@@ -101,9 +101,10 @@ fn check_in_tract(cfg: &StsuConfig, seed: u64) {
         .expect("tract runs the graph");
 
     let reference = outputs(net.forward(batch));
-    assert_eq!(got.len(), onnx::OUTPUTS.len());
+    assert_eq!(got.len(), reference.len(), "the six outputs, and the end points if any");
+    let names = onnx::OUTPUTS.iter().chain([&onnx::ENDPOINTS_OUTPUT]);
     let mut moved_rejected = false;
-    for ((name, (shape, want)), value) in onnx::OUTPUTS.iter().zip(&reference).zip(&got) {
+    for ((name, (shape, want)), value) in names.zip(&reference).zip(&got) {
         let value = value.cast_to::<f32>().expect("f32 output");
         assert_eq!(value.shape(), shape.as_slice(), "{name}: shape");
         let values: Vec<f32> = value

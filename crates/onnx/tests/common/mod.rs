@@ -126,12 +126,14 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 
 /// The outputs as host arrays, in `onnx::OUTPUTS` order.
 pub fn outputs(o: StsuOutput) -> Vec<(Vec<usize>, Vec<f32>)> {
-    vec![
+    let mut v = vec![
         host(o.lanes.logits),
         host(o.lanes.control),
         host(o.lanes.assoc_features),
         host(o.lanes.assoc_logits),
         host(o.objects.logits),
         host(o.objects.boxes),
-    ]
+    ];
+    v.extend(o.lanes.endpoints.map(host));
+    v
 }
