@@ -17,9 +17,10 @@ The graph (opset 17, batch norms folded into the convolutions, dynamic batch axi
   images [B,3,H,W] RGB in [0,1], intrinsics [B,4] (fx,fy,cx,cy in pixels of the images),
   camera_height [B] (metres), left_hand_traffic [B] (bool)
 and computes the positional encodings itself. It returns the last decoder layer's
-  lane_logits [B,N,2], lane_control [B,N,R,2], assoc_features [B,N,delta],
+  lane_logits [B,N,2] (3 for an imported reference model), lane_control [B,N,R,2], assoc_features [B,N,delta],
   assoc_logits [B,N,N], object_logits [B,M,C+1], object_boxes [B,M,5]
-(the tensors `predict` post-processes). The model's config is stored in the file's
+(the tensors `predict` post-processes), and lane_endpoints [B,N,2,2] for a network with the
+STSU reference code's endpoint head (`bevgraph import stsu`). The model's config is stored in the file's
 metadata (bevgraph.config), so ONNX Runtime users can rebuild the post-processing.";
 
 /// Arguments of `bevgraph export`.

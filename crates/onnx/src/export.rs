@@ -96,8 +96,9 @@ impl Exported {
 /// `left_hand_traffic [B]` (bool); the positional encodings are computed inside the graph
 /// from the camera inputs, as [`PositionEncoding::forward`]. It returns the last decoder
 /// layer's heads, the tensors of [`model::StsuOutput`] (auxiliary layers are left out):
-/// `lane_logits [B, N, 2]`, `lane_control [B, N, R, 2]`, `assoc_features [B, N, delta]`,
-/// `assoc_logits [B, N, N]`, `object_logits [B, M, C + 1]`, `object_boxes [B, M, 5]`.
+/// `lane_logits [B, N, K]` (K = 2, or 3 for the reference layout), `lane_control
+/// [B, N, R, 2]`, `assoc_features [B, N, delta]`, `assoc_logits [B, N, N]`, `object_logits [B, M, C + 1]`, `object_boxes [B, M, 5]`, and
+/// [`ENDPOINTS_OUTPUT`] when the lane head has the reference code's endpoint head.
 /// Batch norms are folded into the convolutions; dropout is the identity (inference).
 /// The config is stored in the model's metadata ([`META_CONFIG`]).
 ///

@@ -101,7 +101,11 @@ fn check_in_tract(cfg: &StsuConfig, seed: u64) {
         .expect("tract runs the graph");
 
     let reference = outputs(net.forward(batch));
-    assert_eq!(got.len(), reference.len(), "the six outputs, and the end points if any");
+    assert_eq!(
+        got.len(),
+        reference.len(),
+        "the six outputs, and the end points if any"
+    );
     let names = onnx::OUTPUTS.iter().chain([&onnx::ENDPOINTS_OUTPUT]);
     let mut moved_rejected = false;
     for ((name, (shape, want)), value) in names.zip(&reference).zip(&got) {
