@@ -202,6 +202,36 @@ fn bad_checkpoints_are_refused_naming_the_file_and_key() {
             && e.contains("[256, 128, 1, 1]"),
         "{e}"
     );
+    // Storages tagged `cuda:0` (a checkpoint saved on a GPU; CPU torch cannot write one, so
+    // the tag is put into the pickle of a CPU file): read all the same.
+    let gpu = torch_file(
+        t,
+        tmp.path(),
+        "gpu.pth",
+        r#"
+import io, zipfile
+sd = {'model': {'input_proj.weight': torch.zeros(256, 128, 1, 1)}}
+_save = torch.save
+def save(o, p):
+    b = io.BytesIO()
+    _save(o, b)
+    z = zipfile.ZipFile(io.BytesIO(b.getvalue()))
+    with zipfile.ZipFile(p, 'w', zipfile.ZIP_STORED) as out:
+        for i in z.infolist():
+            d = z.read(i.filename)
+            if i.filename.endswith('data.pkl'):
+                assert b'X\x03\x00\x00\x00cpu' in d
+                d = d.replace(b'X\x03\x00\x00\x00cpu', b'X\x06\x00\x00\x00cuda:0')
+            out.writestr(i.filename, d)
+torch.save = save
+"#,
+    )
+    .expect("torch");
+    let e = import_err(&gpu, &out);
+    assert!(
+        e.contains("gpu.pth") && e.contains("input_proj.weight") && e.contains("[256, 128, 1, 1]"),
+        "{e}"
+    );
     // A pickle that is not a state dict.
     let list = torch_file(t, tmp.path(), "list.pth", "sd = [1, 2, 'three']").expect("torch");
     let e = import_err(&list, &out);
