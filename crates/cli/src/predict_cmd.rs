@@ -713,36 +713,7 @@ fn parse_calib_entry(
 /// The camera of `job` for an image of `w x h` pixels: the dataset's as is; `--camera`'s
 /// intrinsics at that size; or nuScenes CAM_FRONT scaled to it.
 fn camera_for(job: &Job, w: u32, h: u32) -> Pinhole {
-    match job.camera {
-        Some(c) if c.width != 0 && c.height != 0 => {
-            if (c.width, c.height) == (w, h) {
-                c
-            } else {
-                let mut s = c.scaled(
-                    f64::from(w) / f64::from(c.width),
-                    f64::from(h) / f64::from(c.height),
-                );
-                s.width = w;
-                s.height = h;
-                s
-            }
-        }
-        Some(c) => Pinhole {
-            width: w,
-            height: h,
-            ..c
-        },
-        None => {
-            let k = NUSCENES_FRONT.0;
-            let mut s = k.scaled(
-                f64::from(w) / f64::from(k.width),
-                f64::from(h) / f64::from(k.height),
-            );
-            s.width = w;
-            s.height = h;
-            s
-        }
-    }
+    job.camera.unwrap_or(NUSCENES_FRONT.0).resized_to(w, h)
 }
 
 /// What one batch gave.

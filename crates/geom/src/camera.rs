@@ -67,6 +67,24 @@ impl Pinhole {
         (x.is_finite() && z.is_finite()).then_some([x, z])
     }
 
+    /// The camera for its image resized to exactly `w x h` pixels: [`Pinhole::scaled`] by
+    /// `w / width` and `h / height`, the size then set to `w x h` (not rounded from the
+    /// scale). The same size gives the same camera; a camera of unknown size (0) is taken
+    /// as given at `w x h` already (its intrinsics unchanged).
+    pub fn resized_to(&self, w: u32, h: u32) -> Pinhole {
+        let mut k = if self.width == 0 || self.height == 0 {
+            *self
+        } else {
+            self.scaled(
+                f64::from(w) / f64::from(self.width),
+                f64::from(h) / f64::from(self.height),
+            )
+        };
+        k.width = w;
+        k.height = h;
+        k
+    }
+
     /// The camera for the image resized by `sx` horizontally and `sy` vertically: `fx`, `cx`
     /// scaled by `sx`, `fy`, `cy` by `sy` (as the reference code's `load_calib` scales the
     /// rows of K), and the image size scaled and rounded to whole pixels.
@@ -93,6 +111,27 @@ impl Pinhole {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn resized_to_an_exact_size() {
+        let k = cam();
+        assert_eq!(
+            k.resized_to(k.width, k.height),
+            k,
+            "the same size, the same camera"
+        );
+        let r = k.resized_to(800, 448);
+        assert_eq!((r.width, r.height), (800, 448));
+        assert_eq!(r.fx, k.fx * 0.5);
+        assert_eq!(r.cy, k.cy * 448.0 / 900.0);
+        let unknown = Pinhole {
+            width: 0,
+            height: 0,
+            ..k
+        };
+        let u = unknown.resized_to(640, 480);
+        assert_eq!((u.fx, u.cx, u.width, u.height), (k.fx, k.cx, 640, 480));
+    }
 
     fn cam() -> Pinhole {
         Pinhole {

@@ -41,14 +41,7 @@ impl StsuInput {
         let device = images.device();
         let mut intr = Vec::with_capacity(4 * b);
         for c in cameras {
-            let k = if c.camera.width == 0 || c.camera.height == 0 {
-                c.camera
-            } else {
-                c.camera.scaled(
-                    w as f64 / f64::from(c.camera.width),
-                    h as f64 / f64::from(c.camera.height),
-                )
-            };
+            let k = c.camera.resized_to(w as u32, h as u32);
             intr.extend([k.fx, k.fy, k.cx, k.cy].map(|v| v as f32));
         }
         let heights: Vec<f32> = cameras.iter().map(|c| c.height as f32).collect();

@@ -26,7 +26,7 @@ use std::thread::JoinHandle;
 
 use burn::prelude::*;
 use data::dataset::{Dataset, SampleRecord};
-use geom::{Parametrisation, Pinhole, Rng, Roi};
+use geom::{Parametrisation, Rng, Roi};
 use model::{SampleCamera, StsuInput};
 use scene::{ClassList, Scene};
 
@@ -224,7 +224,7 @@ pub fn prepare_sample(
         u32::try_from(w).map_err(|e| image_err(e.to_string()))?,
     );
     let resized = data::dataset::input_image(&img, wu, hu).into_owned();
-    let camera = scaled_camera(&record.camera, wu, hu);
+    let camera = record.camera.resized_to(wu, hu);
     let (image, scene) = if beta > 0.0 {
         let fit: Parametrisation = dataset.meta.bezier.parametrisation.into();
         (
@@ -244,17 +244,6 @@ pub fn prepare_sample(
         scene,
         beta,
     })
-}
-
-/// The camera of an image of `camera.width x camera.height` resized to `w x h`.
-fn scaled_camera(camera: &Pinhole, w: u32, h: u32) -> Pinhole {
-    let mut k = camera.scaled(
-        f64::from(w) / f64::from(camera.width.max(1)),
-        f64::from(h) / f64::from(camera.height.max(1)),
-    );
-    k.width = w;
-    k.height = h;
-    k
 }
 
 /// Builds the batch of `step` (see the module doc).

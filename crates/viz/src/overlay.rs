@@ -115,17 +115,7 @@ pub fn project_scene_onto_image(
     ground: &Ground,
     style: &OverlayStyle,
 ) {
-    let cam = if (camera.width, camera.height) == (img.width(), img.height())
-        || camera.width == 0
-        || camera.height == 0
-    {
-        *camera
-    } else {
-        camera.scaled(
-            f64::from(img.width()) / f64::from(camera.width),
-            f64::from(img.height()) / f64::from(camera.height),
-        )
-    };
+    let cam = camera.resized_to(img.width(), img.height());
     let near = if style.near.is_finite() && style.near > 0.0 {
         style.near
     } else {
