@@ -128,11 +128,9 @@ pub fn object_sample(
     let cols = roi.cols();
     let cells = |o: &scene::Object| -> Option<ObjectCells> {
         let class = cfg.classes.iter().position(|c| *c == o.class)?;
-        let corners = BevBox::new(o.center, o.length, o.width, o.yaw).corners();
-        let px: Vec<Point> = corners.iter().map(|&p| roi.metres_to_pixel(p)).collect();
         Some(ObjectCells {
             class,
-            cells: geom::rasterise_convex(&px, rows, cols),
+            cells: geom::box_cells(&BevBox::new(o.center, o.length, o.width, o.yaw), roi),
         })
     };
     let gt_cells = gt.objects.iter().filter_map(cells).collect();

@@ -61,7 +61,7 @@ pub use distance::{chamfer, directed_chamfer, discrete_frechet, distance};
 pub use error::GeomError;
 pub use frame::Roi;
 pub use polygon::{box_iou, clip_convex, convex_iou, signed_area};
-pub use raster::{Mask, Spans, rasterise_convex, round_half_even};
+pub use raster::{Mask, Spans, box_cells, rasterise_convex, round_half_even};
 pub use rng::Rng;
 
 /// A 2-D point or vector: `[x, z]` metres, `[u, v]` normalised or `[col, row]` pixels.

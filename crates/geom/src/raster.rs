@@ -503,6 +503,19 @@ fn scan_fill(acc: &mut Canvas, v: &[[i64; 2]]) {
     }
 }
 
+/// The label-grid cells of a metric box as the evaluation rasterises an object
+/// (docs/protocol.md §5.6): its corners through [`Roi::metres_to_pixel`] and
+/// [`rasterise_convex`] on the `rows x cols` grid of `roi`. The one definition: the
+/// evaluation, the refinement net's box renderer and its training targets all use it.
+pub fn box_cells(b: &crate::BevBox, roi: &crate::Roi) -> Spans {
+    let px: Vec<Point> = b
+        .corners()
+        .iter()
+        .map(|&c| roi.metres_to_pixel(c))
+        .collect();
+    rasterise_convex(&px, roi.rows(), roi.cols())
+}
+
 /// Rasterises a convex polygon given in continuous pixel coordinates `[col, row]` into a
 /// `rows x cols` grid, reproducing the reference code's
 /// `cv2.fillConvexPoly(mask, np.round(pts).astype(np.int32), 1)`:

@@ -460,7 +460,7 @@ pub struct ScoredBox {
 /// `roi`: the cells the evaluation gives the emitted object.
 pub fn box_cells(params: &BoxParams, roi: &Roi) -> Spans {
     let b = params.to_metres(roi);
-    bev_box_cells(
+    geom::box_cells(
         &BevBox::new(
             b.center,
             b.length.max(MIN_BOX_SIDE),
@@ -469,17 +469,6 @@ pub fn box_cells(params: &BoxParams, roi: &Roi) -> Spans {
         ),
         roi,
     )
-}
-
-/// The label-grid cells of a metric box as the evaluation rasterises an object: its
-/// corners through [`Roi::metres_to_pixel`] and [`geom::rasterise_convex`].
-pub fn bev_box_cells(b: &BevBox, roi: &Roi) -> Spans {
-    let px: Vec<Point> = b
-        .corners()
-        .iter()
-        .map(|&c| roi.metres_to_pixel(c))
-        .collect();
-    geom::rasterise_convex(&px, roi.rows(), roi.cols())
 }
 
 /// Renders `boxes` into a `channels x rows x cols` map (row-major, channel first): each

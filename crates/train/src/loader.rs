@@ -409,7 +409,7 @@ mod tests {
     fn shards_cut_a_batch_in_order_without_empty_ones() {
         let [h, w] = [2, 3];
         let per_sample = 3 * h * w;
-        let camera = Pinhole {
+        let camera = geom::Pinhole {
             fx: 10.0,
             fy: 10.0,
             cx: 1.5,

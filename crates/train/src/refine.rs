@@ -26,7 +26,7 @@
 //! # Loss
 //!
 //! Per cell of the 196 x 200 grid, the label is the class of the ground-truth box covering
-//! it (boxes rasterised exactly as the evaluation does, [`model::refine::bev_box_cells`];
+//! it (boxes rasterised exactly as the evaluation does, [`geom::box_cells`];
 //! where boxes of two classes overlap the lower class index wins, as the reference code's
 //! argmax over its stacked class masks), else the background (index `C`). The loss is the
 //! class-weighted cross-entropy over the **visible** cells (the dataset's visibility mask;
@@ -61,7 +61,7 @@ use burn::tensor::activation::log_softmax;
 use data::dataset::Dataset;
 use geom::{BevBox, Mask, Roi};
 use model::Stsu;
-use model::refine::{RefineConfig, RefineInput, RefineNet, bev_box_cells};
+use model::refine::{RefineConfig, RefineInput, RefineNet};
 use scene::{ClassList, Scene};
 use serde::{Deserialize, Serialize};
 
@@ -306,7 +306,7 @@ pub fn semantic_labels(scene: &Scene, classes: &ClassList, roi: &Roi) -> Vec<u32
             continue;
         };
         let class = class as u32;
-        let cells = bev_box_cells(&BevBox::new(o.center, o.length, o.width, o.yaw), roi);
+        let cells = geom::box_cells(&BevBox::new(o.center, o.length, o.width, o.yaw), roi);
         for (r, c0, c1) in cells.iter() {
             let row = r as usize * cols;
             for l in &mut labels[row + c0 as usize..=row + c1 as usize] {
