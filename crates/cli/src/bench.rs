@@ -53,7 +53,7 @@ scripts/bench-model.sh runs the whole comparison (small and large, 2 and 1 threa
 /// Arguments of `bevgraph bench model`.
 #[derive(Debug, Args)]
 pub struct BenchModelArgs {
-    /// Model preset (tiny, small, large), with seeded random weights.
+    /// Model preset (tiny, small, large, stsu-reference), with seeded random weights.
     #[arg(long, default_value = "small", conflicts_with = "checkpoint")]
     pub preset: String,
     /// A checkpoint directory to time instead of a preset.

@@ -28,7 +28,7 @@ peak.";
 /// Arguments of `bevgraph bench ort`.
 #[derive(Debug, Args)]
 pub struct BenchOrtArgs {
-    /// Model presets to time (tiny, small, large); repeatable.
+    /// Model presets to time (tiny, small, large, stsu-reference); repeatable.
     #[arg(long = "preset", value_name = "NAME", default_values_t = ["small".to_owned(), "large".to_owned()])]
     pub presets: Vec<String>,
     /// Also time the network of a model config file (a checkpoint's config.json, e.g. a
