@@ -3,7 +3,7 @@
 """A PyTorch reference of bevgraph's STSU network (crates/model), layer for layer.
 
 It builds the network from the `config.json` that bevgraph writes (a burn `StsuConfig`),
-loads the weights that bevgraph exports (`model::export::torch_weights`, safetensors in
+loads the weights that bevgraph exports (`model::torch_reference::torch_weights`, safetensors in
 PyTorch's layout), and runs the same forward pass: normalisation, backbone (ResNet or
 MobileNetV2, dilated to output stride 16 or 8), ASPP head, 1x1 input projection,
 positional encoding (image sine / flat-world BEV with the log option / split),
@@ -603,7 +603,7 @@ def inputs_of(io):
 
 
 def named_outputs(outs):
-    """name -> tensor, with the names of model::export::ParityTensors."""
+    """name -> tensor, with the names of model::torch_reference::ParityTensors."""
     named = {}
     for i, o in enumerate(outs):
         prefix = "" if i == len(outs) - 1 else f"aux.{i}."

@@ -6,7 +6,7 @@
 
 use bevgraph_fuzz::{put, scratch, split};
 use data::dataset::{Dataset, META_FILE, SAMPLES_FILE};
-use data::nuscenes::export::sample_token;
+use data::nuscenes::from_synthetic::sample_token;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

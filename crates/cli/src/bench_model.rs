@@ -49,9 +49,9 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             .map(|_| PathBuf::from(format!("bench-out/model/{}-{w}x{h}", file_name(&name))))
     });
     if let Some(dir) = &export_dir {
-        model::export::write_reference_dir(dir, &net, &cfg, &input).with_context(|| {
-            format!("exporting for the PyTorch reference into {}", dir.display())
-        })?;
+        model::torch_reference::write_reference_dir(dir, &net, &cfg, &input).with_context(
+            || format!("exporting for the PyTorch reference into {}", dir.display()),
+        )?;
         crate::outln!(
             "wrote the reference's config, weights and input/outputs to {}",
             dir.display()

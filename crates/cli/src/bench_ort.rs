@@ -335,9 +335,10 @@ mod imp {
                 let [h, w] = a.size;
                 for (b, input) in [(1, &one), (a.batch, &many)] {
                     let dir = a.work_dir.join(format!("{name}-{h}x{w}-b{b}"));
-                    model::export::write_reference_dir(&dir, &net, &cfg, input).with_context(
-                        || format!("writing the PyTorch reference files to {}", dir.display()),
-                    )?;
+                    model::torch_reference::write_reference_dir(&dir, &net, &cfg, input)
+                        .with_context(|| {
+                            format!("writing the PyTorch reference files to {}", dir.display())
+                        })?;
                 }
                 for cl in [false, true] {
                     let d1 = a.work_dir.join(format!("{name}-{h}x{w}-b1"));

@@ -212,8 +212,13 @@ fn export(
 ) -> Result<()> {
     let host = Device::default();
     let first = batches.first().context("no batches")?;
-    model::export::write_reference_dir(dir, &model.valid(), &cfg.model, &first.to_input(&host))
-        .with_context(|| format!("exporting the initial weights into {}", dir.display()))?;
+    model::torch_reference::write_reference_dir(
+        dir,
+        &model.valid(),
+        &cfg.model,
+        &first.to_input(&host),
+    )
+    .with_context(|| format!("exporting the initial weights into {}", dir.display()))?;
     let write = |name: &str, bytes: &[u8]| -> Result<()> {
         let p = dir.join(name);
         scene::write_bytes_atomic(&p, bytes).with_context(|| format!("writing {}", p.display()))
@@ -222,7 +227,7 @@ fn export(
     let mut steps = Vec::with_capacity(batches.len());
     for (i, b) in batches.iter().enumerate() {
         let file = format!("step{i}.safetensors");
-        let bytes = model::export::InputTensors::new(&b.to_input(&host)).to_bytes()?;
+        let bytes = model::torch_reference::InputTensors::new(&b.to_input(&host)).to_bytes()?;
         write(&file, &bytes)?;
         let (lr, backbone_lr) = stepper.learning_rates(i as u64);
         steps.push(json!({

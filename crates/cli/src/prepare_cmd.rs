@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, anyhow};
 use clap::{Args, Subcommand};
 use data::av2::{Av2Options, Av2Source};
-use data::nuscenes::export::{ExportOptions, ExportSummary, export_synthetic};
+use data::nuscenes::from_synthetic::{ExportOptions, ExportSummary, export_synthetic};
 use data::nuscenes::source::{NuScenesOptions, NuScenesSource};
 use data::prepare::{PrepareOptions, PrepareSource, PrepareSummary, SUMMARY_FILE, run_prepare};
 use data::render::RenderConfig;
@@ -120,7 +120,7 @@ pub struct ExportNuscenesArgs {
     #[arg(long, default_value_t = 92, value_parser = clap::value_parser!(u8).range(1..=100))]
     pub quality: u8,
     /// Arcline fit tolerance, metres.
-    #[arg(long, default_value_t = data::nuscenes::export::DEFAULT_TOLERANCE)]
+    #[arg(long, default_value_t = data::nuscenes::from_synthetic::DEFAULT_TOLERANCE)]
     pub tolerance: f64,
     /// Worker threads (0: all cores).
     #[arg(long, default_value_t = 0)]

@@ -13,7 +13,7 @@
 
 use std::time::Instant;
 
-use data::nuscenes::export::{ExportOptions, export_synthetic};
+use data::nuscenes::from_synthetic::{ExportOptions, export_synthetic};
 use data::nuscenes::{NuScenesOptions, NuScenesSource};
 use data::prepare::{PrepareSource, SampleOutcome};
 use data::render::RenderConfig;

@@ -1,4 +1,4 @@
-//! End to end: synthetic worlds -> nuScenes files (`nuscenes::export`) -> `NuScenesSource`
+//! End to end: synthetic worlds -> nuScenes files (`nuscenes::from_synthetic`) -> `NuScenesSource`
 //! -> the same ground truth as `groundtruth::ground_truth` gives directly, within the
 //! rasterisation tolerance; then the `prepare` driver on the export; then, when a Python
 //! with nuscenes-devkit is given (`BEVGRAPH_PYTHON`), the official devkit loads the files.
@@ -21,7 +21,9 @@
 use std::path::Path;
 
 use data::groundtruth::{fov_mask, ground_truth};
-use data::nuscenes::export::{ExportOptions, ExportSummary, export_synthetic, sample_token};
+use data::nuscenes::from_synthetic::{
+    ExportOptions, ExportSummary, export_synthetic, sample_token,
+};
 use data::nuscenes::{NuScenesOptions, NuScenesSource};
 use data::prepare::{PrepareOptions, PrepareSource, SampleOutcome, run_prepare};
 use data::render::RenderConfig;
@@ -90,7 +92,7 @@ fn the_export_gives_the_synthetic_ground_truth_back() {
     let root = tmp.path().join("nusc");
     let summary = export(&root);
     assert_eq!(summary.samples, SAMPLES);
-    assert!(summary.max_fit_error <= data::nuscenes::export::DEFAULT_TOLERANCE);
+    assert!(summary.max_fit_error <= data::nuscenes::from_synthetic::DEFAULT_TOLERANCE);
     let source = NuScenesSource::open(&root, Some("v1.0-synth"), NuScenesOptions::default())
         .expect("open the export");
     assert_eq!(source.sample_keys().len(), SAMPLES);

@@ -12,7 +12,7 @@
 use std::time::Instant;
 
 use crate::nuscenes_common::*;
-use data::nuscenes::export::{ExportOptions, export_synthetic};
+use data::nuscenes::from_synthetic::{ExportOptions, export_synthetic};
 use data::nuscenes::map::{ArclinePath, Connectivity, Lane, LaneConnector, MapExpansion};
 use data::nuscenes::{NuScenesOptions, NuScenesSource};
 use data::prepare::{PrepareSource, SampleOutcome};

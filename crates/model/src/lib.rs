@@ -12,21 +12,22 @@
 //! ```
 //!
 //! - [`backbone`]: ResNet-18/34/50 and MobileNetV2 with torchvision's parameter names,
-//!   output stride 16 or 8;
+//!   Xception-65 laid out as the STSU reference code's; output stride 16 or 8;
 //! - [`head`]: ASPP and the DeepLab head;
 //! - [`position`]: the image, BEV and split positional encodings;
 //! - [`transformer`]: DETR's post-norm encoder / decoder, positions added in every layer;
 //! - [`heads`]: the lane and object MLPs;
-//! - [`Stsu`], [`StsuConfig`] (presets `tiny`, `small`, `large`), [`StsuInput`],
+//! - [`Stsu`], [`StsuConfig`] (presets `tiny`, `small`, `large`, `stsu-reference`), [`StsuInput`],
 //!   the typed outputs [`LaneOutput`], [`ObjectOutput`], [`StsuOutput`];
 //! - [`PostProcess`]: outputs to scenes, with [`BoxParams`] the box convention.
 //! - [`refine`]: the optional refinement net (box renderer, BEV warp, decoder to a
 //!   semantic BEV map), trained separately on [`Stsu::forward_with_features`]'s maps.
 //!
-//! This crate holds burn modules, the post-processing, and the two readers of weights:
-//! [`checkpoint`] (our checkpoints: weights + resolved config, written atomically) and
-//! [`pretrained`] (torchvision ImageNet checkpoints for the backbones). No losses (crate
-//! `train`).
+//! This crate holds burn modules, the post-processing, and the readers of weights:
+//! [`checkpoint`] (our checkpoints: weights + resolved config, written atomically),
+//! [`pretrained`] (torchvision ImageNet checkpoints for the backbones) and [`import`] (the
+//! STSU reference code's checkpoints, `bevgraph import stsu`); [`torch_reference`] writes
+//! the weights for the PyTorch port. No losses (crate `train`).
 //!
 //! # Example
 //!
@@ -55,7 +56,6 @@ pub mod backbone;
 mod boxes;
 pub mod checkpoint;
 mod config;
-pub mod export;
 pub mod head;
 pub mod heads;
 pub mod import;
@@ -67,6 +67,7 @@ mod postprocess;
 pub mod pretrained;
 pub mod refine;
 mod stsu;
+pub mod torch_reference;
 pub mod transformer;
 
 pub use boxes::BoxParams;

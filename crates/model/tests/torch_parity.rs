@@ -1,5 +1,5 @@
 //! Parity with the PyTorch reference of the network (`bench/stsu_torch.py`): the same
-//! weights (exported by `model::export`) and the same input give the same outputs within
+//! weights (exported by `model::torch_reference`) and the same input give the same outputs within
 //! 1e-4, every output of every decoder layer, for the `tiny` preset and for `small` at a
 //! reduced input size; and a torchvision-layout ResNet checkpoint written by torch loads
 //! through `model::pretrained::load_resnet` and computes torch's feature maps.
@@ -14,7 +14,7 @@ use std::process::Command;
 use burn::prelude::*;
 use burn::store::{ModuleStore, SafetensorsStore};
 use model::backbone::{BlockKind, ResNetConfig};
-use model::{StsuConfig, export, pretrained};
+use model::{StsuConfig, pretrained, torch_reference};
 
 fn reference_script() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/stsu_torch.py")
@@ -50,7 +50,7 @@ fn parity(cfg: &StsuConfig, name: &str) {
     dev.seed(21);
     let net = cfg.init(&dev).valid();
     let input = crate::common::input(cfg, &[false, true], &dev, 22);
-    let out = export::write_reference_dir(dir.path(), &net, cfg, &input).expect("export");
+    let out = torch_reference::write_reference_dir(dir.path(), &net, cfg, &input).expect("export");
     assert_eq!(out.aux.len(), cfg.transformer.num_decoder_layers - 1);
     let dir_arg = dir.path().to_str().expect("utf-8 path");
     let report = run_reference(&python, &["check", dir_arg, "--tol", "1e-4"]);

@@ -29,7 +29,7 @@
 
 pub mod arcline;
 pub mod db;
-pub mod export;
+pub mod from_synthetic;
 pub mod gt;
 pub mod lanes;
 pub mod map;
