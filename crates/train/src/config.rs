@@ -208,7 +208,17 @@ struct ModelSection {
     aspp_channels: Option<usize>,
     aux_loss: Option<bool>,
     classes: Option<Vec<String>>,
+    backbone: Option<String>,
 }
+
+/// The backbones `[model] backbone = "..."` names.
+pub const BACKBONES: [&str; 5] = [
+    "mobilenet_v2",
+    "resnet18",
+    "resnet34",
+    "resnet50",
+    "xception65",
+];
 
 /// The file's layout; the matcher and loss tables are burn configs, checked separately.
 #[derive(Debug, Deserialize)]
@@ -586,6 +596,9 @@ fn resolve_model(m: &ModelSection, path: &Path) -> Result<StsuConfig, ConfigErro
             ));
         }
     };
+    if let Some(name) = &m.backbone {
+        set_backbone(&mut cfg, name).map_err(|e| invalid("model.backbone", e))?;
+    }
     if let Some(v) = m.input_size {
         cfg.input_size = v;
     }
@@ -627,6 +640,36 @@ fn resolve_model(m: &ModelSection, path: &Path) -> Result<StsuConfig, ConfigErro
         cfg.classes = v.clone();
     }
     Ok(cfg)
+}
+
+/// Puts the backbone `name` (one of [`BACKBONES`]) into `cfg`, keeping its output stride.
+/// Xception-65 is the paper's backbone as the STSU reference code builds it: with it come
+/// the reference's separable ASPP and its input scaling (`x / 255 * 2 - 1`), which its
+/// DeepLab weights (`deeplab.pth`, give it as `pretrained`) were trained with.
+fn set_backbone(cfg: &mut StsuConfig, name: &str) -> Result<(), String> {
+    use model::backbone::{BackboneConfig, MobileNetV2Config, ResNetConfig, Xception65Config};
+    let os = cfg.backbone.output_stride();
+    cfg.backbone = match name {
+        "mobilenet_v2" => {
+            BackboneConfig::MobileNetV2(MobileNetV2Config::new().with_output_stride(os))
+        }
+        "resnet18" => BackboneConfig::ResNet(ResNetConfig::resnet18().with_output_stride(os)),
+        "resnet34" => BackboneConfig::ResNet(ResNetConfig::resnet34().with_output_stride(os)),
+        "resnet50" => BackboneConfig::ResNet(ResNetConfig::resnet50().with_output_stride(os)),
+        "xception65" => {
+            cfg.head.aspp.separable = true;
+            cfg.pixel_mean = [0.5; 3];
+            cfg.pixel_std = [0.5; 3];
+            BackboneConfig::Xception65(Xception65Config::new().with_output_stride(8))
+        }
+        other => {
+            return Err(format!(
+                "unknown backbone {other:?} (known: {})",
+                BACKBONES.join(", ")
+            ));
+        }
+    };
+    Ok(())
 }
 
 /// A burn `Config` from a table laid over `defaults` (absent: the defaults), with its
@@ -708,6 +751,42 @@ mod tests {
         assert_eq!(c.model.num_lane_queries, 50);
         assert_eq!(c.model.head.aspp.channels, 64);
         assert_eq!(c.duration.steps(100, 8), 25);
+    }
+
+    #[test]
+    fn the_shipped_training_configs_resolve() {
+        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/train"));
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).expect("configs/train") {
+            let path = entry.expect("entry").path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                TrainConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 4, "{n} configs");
+    }
+
+    #[test]
+    fn the_backbone_can_be_chosen() {
+        let x = parse("steps = 1\n[model]\npreset = \"large\"\nbackbone = \"xception65\"\n")
+            .expect("valid");
+        assert!(matches!(
+            x.model.backbone,
+            model::backbone::BackboneConfig::Xception65(_)
+        ));
+        assert!(x.model.head.aspp.separable);
+        assert_eq!(x.model.pixel_std, [0.5; 3]);
+        assert_eq!(x.pretrained, None, "no default weights for Xception-65");
+        let r = parse("steps = 1\n[model]\npreset = \"small\"\nbackbone = \"resnet18\"\n")
+            .expect("valid");
+        assert_eq!(r.model.backbone.output_stride(), 16);
+        let e = parse("steps = 1\n[model]\npreset = \"small\"\nbackbone = \"vgg\"\n")
+            .expect_err("unknown");
+        assert!(
+            e.to_string().contains("model.backbone") && e.to_string().contains("xception65"),
+            "{e}"
+        );
     }
 
     #[test]
