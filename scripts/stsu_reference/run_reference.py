@@ -5,13 +5,16 @@
 
 It builds the published configuration (the argparse defaults and `large_parameters` of its
 train_tr.py) with seeded random weights, makes those weights informative (batch-norm
-statistics measured on the input images; the detection and association heads' last
-biases placed so that a dozen lanes, objects and successor pairs pass the thresholds, each
+statistics measured on the input images; the decoder's attention sharpened and the heads'
+last layers spread so that queries differ; the detection and association heads' last
+biases placed so that some lanes, objects and successor pairs pass the thresholds, each
 score at least MARGIN from its threshold), takes one AdamW step so that the optimizer has
 state, and saves the checkpoint exactly as train_tr.py's save_checkpoint does. Then, per
 input, it runs the forward pass and the post-processing of validator_tr.py
 (thresh_and_assoc_estimates, PostProcess, get_selected_estimates, get_selected_objects)
-and writes every output tensor (safetensors) and the selected lanes and objects (JSON).
+and writes every output tensor (safetensors; the same network in float64 beside it, to
+show how far float32 rounding alone moves them), the selected lanes and objects (JSON) and
+a small fixture for CI (fixture.json).
 
 No code of the reference is copied here: its modules are imported from the checkout. What
 it needs that this machine lacks is stubbed at run time: `.cuda()` is the identity (CPU
