@@ -31,7 +31,7 @@ if [[ -z "$REPO" || ! -f "$REPO/src/detr/detr.py" ]]; then
     exit 2
 fi
 PY=$("$ROOT/bench/setup.sh" --venv "$VENV" --print)
-"$PY" -m pip install --quiet opencv-python-headless==5.1.0.95 pillow==13.0.0 pyyaml==6.0.5 matplotlib==3.11.2
+"$PY" -m pip install --quiet -r "$ROOT/scripts/stsu_reference/requirements.txt"
 cd "$ROOT"
 cargo build --release -p bevgraph
 [[ -f .cache/onnxruntime/libonnxruntime.so || -n "${ORT_DYLIB_PATH:-}" ]] || scripts/fetch-onnxruntime.sh

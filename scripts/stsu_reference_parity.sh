@@ -54,8 +54,8 @@ mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
 
 PY=$("$ROOT/bench/setup.sh" --venv "$VENV" --print)
-# What the reference code imports besides torch, numpy and scipy (pinned).
-"$PY" -m pip install --quiet opencv-python-headless==5.1.0.95 pillow==13.0.0 pyyaml==6.0.5 matplotlib==3.11.2
+# What the reference code imports besides torch, numpy and scipy (pinned there).
+"$PY" -m pip install --quiet -r "$ROOT/scripts/stsu_reference/requirements.txt"
 
 cd "$ROOT"
 cargo build --release -p bevgraph

@@ -286,6 +286,12 @@ fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         .expect("f32")
 }
 
+/// The first scene of a predictions file.
+fn first_scene(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).expect("predictions");
+    serde_json::from_str(text.lines().next().expect("a scene")).expect("scene JSON")
+}
+
 /// The parity with the reference code (scripts/stsu_reference_parity.sh runs it with
 /// BEVGRAPH_STSU_PARITY_DIR): every output tensor of the imported network within 1e-4 of
 /// the reference network run in float64, or within 3 times the reference's own float32
@@ -412,14 +418,7 @@ fn parity() {
             args.push("--left-hand-traffic");
         }
         ok(bevgraph(&args));
-        let scene: Value = serde_json::from_str(
-            std::fs::read_to_string(&pred)
-                .expect("pred")
-                .lines()
-                .next()
-                .expect("a scene"),
-        )
-        .expect("scene");
+        let scene = first_scene(&pred);
         let r = &reference[name];
         let lanes = scene["lanes"].as_array().expect("lanes");
         let ref_lanes = r["lanes"]["control_points"]
@@ -506,17 +505,10 @@ fn parity() {
         args.push("--left-hand-traffic");
     }
     ok(bevgraph(&args));
-    let scene = |p: &Path| -> Value {
-        serde_json::from_str(
-            std::fs::read_to_string(p)
-                .expect("pred")
-                .lines()
-                .next()
-                .expect("a scene"),
-        )
-        .expect("scene")
-    };
-    let (burn_scene, ort_scene) = (scene(&dir.join(format!("{name}.jsonl"))), scene(&ort_pred));
+    let (burn_scene, ort_scene) = (
+        first_scene(&dir.join(format!("{name}.jsonl"))),
+        first_scene(&ort_pred),
+    );
     let points = |v: &Value| -> Vec<f64> {
         v["lanes"]
             .as_array()

@@ -651,7 +651,7 @@ pub fn opencv_bilinear_chw(img: &image::RgbImage, w: u32, h: u32) -> Vec<f32> {
                     frac = 0.0;
                 }
                 let s = s as usize;
-                ((s), (s + 1).min(src - 1), 1.0 - frac, frac)
+                (s, (s + 1).min(src - 1), 1.0 - frac, frac)
             })
             .collect()
     };

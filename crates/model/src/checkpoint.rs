@@ -276,27 +276,7 @@ fn config_error(path: &Path, e: &ConfigError) -> CheckpointError {
 /// model absent from the file, keys of the file the model lacks unless `ignore_unused`
 /// accepts them.
 pub(crate) fn problems(result: &ApplyResult, ignore_unused: impl Fn(&str) -> bool) -> Vec<String> {
-    let mut out: Vec<String> = result
-        .errors
-        .iter()
-        .map(|e| match e {
-            ApplyError::ShapeMismatch {
-                path,
-                expected,
-                found,
-            } => format!(
-                "shape mismatch {path}: model {:?}, file {:?}",
-                expected.as_slice(),
-                found.as_slice()
-            ),
-            ApplyError::DTypeMismatch {
-                path,
-                expected,
-                found,
-            } => format!("dtype mismatch {path}: model {expected:?}, file {found:?}"),
-            other => other.to_string(),
-        })
-        .collect();
+    let mut out: Vec<String> = result.errors.iter().map(apply_error).collect();
     out.extend(
         result
             .missing
@@ -311,6 +291,28 @@ pub(crate) fn problems(result: &ApplyResult, ignore_unused: impl Fn(&str) -> boo
             .map(|k| format!("not in the model: {k}")),
     );
     out
+}
+
+/// One line for an error of burn-store's `apply` (shape and dtype mismatches with the
+/// model's and the file's values).
+pub(crate) fn apply_error(e: &ApplyError) -> String {
+    match e {
+        ApplyError::ShapeMismatch {
+            path,
+            expected,
+            found,
+        } => format!(
+            "shape mismatch {path}: model {:?}, file {:?}",
+            expected.as_slice(),
+            found.as_slice()
+        ),
+        ApplyError::DTypeMismatch {
+            path,
+            expected,
+            found,
+        } => format!("dtype mismatch {path}: model {expected:?}, file {found:?}"),
+        other => other.to_string(),
+    }
 }
 
 /// The first [`MAX_LISTED`] problems, one per indented line, then how many more there are.

@@ -32,7 +32,7 @@ use std::path::{Path, PathBuf};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
 use burn::store::pytorch_reader::{DType as TorchDType, PytorchReader, Tensor as TorchTensor};
-use burn::store::{ApplyError, ModuleSnapshot, bridge};
+use burn::store::{ModuleSnapshot, bridge};
 use burn::tensor::DType;
 
 use crate::config::StsuConfig;
@@ -611,7 +611,7 @@ pub fn import_deeplab(model: &mut Stsu, path: &Path) -> Result<ImportReport, Imp
         });
     }
     let state = read_state_dict(path)?;
-    let with_aspp = !model.head.aspp.separable_atrous.is_empty();
+    let with_aspp = model.head.aspp.is_separable();
     let scope = |p: &str| p.starts_with("backbone.") || (with_aspp && p.starts_with("head.aspp."));
     let renamed: BTreeMap<String, TorchTensor> = state
         .iter()
@@ -717,21 +717,9 @@ fn load_planned(
     }
     let result = model.apply(tensors, None, None, true);
     if let Some(e) = result.errors.first() {
-        let message = match e {
-            ApplyError::ShapeMismatch {
-                path: p,
-                expected,
-                found,
-            } => format!(
-                "{p}: model {:?}, file {:?}",
-                expected.as_slice(),
-                found.as_slice()
-            ),
-            other => other.to_string(),
-        };
         return Err(ImportError::Read {
             path: path.to_path_buf(),
-            message,
+            message: crate::checkpoint::apply_error(e),
         });
     }
     let missing = expected

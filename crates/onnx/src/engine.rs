@@ -380,7 +380,7 @@ fn with_cuda(
 }
 
 /// Host arrays in [`OUTPUTS`] order to [`StsuOutput`].
-fn to_output(outs: Vec<HostArray>, device: &Device) -> Result<StsuOutput, OrtError> {
+fn to_output(mut outs: Vec<HostArray>, device: &Device) -> Result<StsuOutput, OrtError> {
     const RANKS: [usize; 6] = [3, 4, 3, 3, 3, 3];
     if !(RANKS.len()..=RANKS.len() + 1).contains(&outs.len()) {
         return Err(OrtError::Runtime(format!(
@@ -389,9 +389,14 @@ fn to_output(outs: Vec<HostArray>, device: &Device) -> Result<StsuOutput, OrtErr
             outs.len()
         )));
     }
-    let endpoints = match outs.get(RANKS.len()) {
+    let extra = if outs.len() > RANKS.len() {
+        outs.pop()
+    } else {
+        None
+    };
+    let endpoints = match extra {
         Some((s, d)) if s.len() == 4 && s.iter().product::<usize>() == d.len() => Some(
-            Tensor::<4>::from_data(TensorData::new(d.clone(), [s[0], s[1], s[2], s[3]]), device),
+            Tensor::<4>::from_data(TensorData::new(d, [s[0], s[1], s[2], s[3]]), device),
         ),
         Some((s, _)) => {
             return Err(OrtError::Runtime(format!(

@@ -97,8 +97,9 @@ impl Exported {
 /// from the camera inputs, as [`PositionEncoding::forward`]. It returns the last decoder
 /// layer's heads, the tensors of [`model::StsuOutput`] (auxiliary layers are left out):
 /// `lane_logits [B, N, K]` (K = 2, or 3 for the reference layout), `lane_control
-/// [B, N, R, 2]`, `assoc_features [B, N, delta]`, `assoc_logits [B, N, N]`, `object_logits [B, M, C + 1]`, `object_boxes [B, M, 5]`, and
-/// [`ENDPOINTS_OUTPUT`] when the lane head has the reference code's endpoint head.
+/// [B, N, R, 2]`, `assoc_features [B, N, delta]`, `assoc_logits [B, N, N]`,
+/// `object_logits [B, M, C + 1]`, `object_boxes [B, M, 5]`, and [`ENDPOINTS_OUTPUT`] when
+/// the lane head has the reference code's endpoint head.
 /// Batch norms are folded into the convolutions; dropout is the identity (inference).
 /// The config is stored in the model's metadata ([`META_CONFIG`]).
 ///
@@ -567,7 +568,7 @@ impl Emitter {
                 .collect()
         };
         // The pooled branch's columns come first or last, as the model concatenates it.
-        let (spatial_cols, pooled_cols) = if a.pooling_first {
+        let (spatial_cols, pooled_cols) = if a.is_separable() {
             (columns(pooled_c, cin), columns(0, pooled_c))
         } else {
             (columns(0, spatial), columns(spatial, cin))

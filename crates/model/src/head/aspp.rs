@@ -42,8 +42,6 @@ pub struct Aspp {
     pub atrous: Vec<ConvBnAct>,
     /// The three separable atrous branches (empty unless separable).
     pub separable_atrous: Vec<SeparableConv>,
-    /// The pooling branch is the first of the concatenation (else the last).
-    pub pooling_first: bool,
     /// The image pooling branch (1x1 after global average pooling).
     pub pooling: ConvBnAct,
     /// 1x1 projection of the concatenated branches.
@@ -80,7 +78,6 @@ impl AsppConfig {
             conv1x1: ConvBnActConfig::new(in_channels, c, 1).init(device),
             atrous,
             separable_atrous,
-            pooling_first: self.separable,
             pooling: ConvBnActConfig::new(in_channels, c, 1).init(device),
             project: ConvBnActConfig::new(5 * c, c, 1).init(device),
             dropout: DropoutConfig::new(self.dropout).init(),
@@ -89,6 +86,12 @@ impl AsppConfig {
 }
 
 impl Aspp {
+    /// The reference code's layout ([`AsppConfig::separable`]): separable atrous branches,
+    /// and the pooling branch first in the concatenation.
+    pub fn is_separable(&self) -> bool {
+        !self.separable_atrous.is_empty()
+    }
+
     /// # Shapes
     /// - `x`: `[B, in_channels, H, W]`
     /// - returns `[B, channels, H, W]`
@@ -99,13 +102,13 @@ impl Aspp {
         let c = pooled.dims()[1];
         let pooled = pooled.expand([b, c, h, w]);
         let mut branches = Vec::with_capacity(5);
-        if self.pooling_first {
+        if self.is_separable() {
             branches.push(pooled.clone());
         }
         branches.push(self.conv1x1.forward(x.clone()));
         branches.extend(self.atrous.iter().map(|a| a.forward(x.clone())));
         branches.extend(self.separable_atrous.iter().map(|a| a.forward(x.clone())));
-        if !self.pooling_first {
+        if !self.is_separable() {
             branches.push(pooled);
         }
         let y = self.project.forward(Tensor::cat(branches, 1));
@@ -126,7 +129,6 @@ impl Aspp {
                 .into_iter()
                 .map(SeparableConv::fold_batch_norm)
                 .collect(),
-            pooling_first: self.pooling_first,
             pooling: self.pooling.fold_batch_norm(),
             project: self.project.fold_batch_norm(),
             dropout: self.dropout,

@@ -226,17 +226,36 @@ impl PositionEncoding {
         let (sx, sy) = (w as f64 / img_w as f64, h as f64 / img_h as f64);
         let col = |i: usize| intrinsics.clone().narrow(1, i, 1).reshape([b, 1, 1]);
         let (fx, fy, cx, cy) = (col(0) * sx, col(1) * sy, col(2) * sx, col(3) * sy);
-        if self.cumulative {
-            let (t_z, t_x) = self.cumulative_bev([h, w], fx, cx, cy, camera_height);
-            return Tensor::cat(
-                vec![
-                    sine_encode(t_z, f, self.temperature),
-                    sine_encode(t_x, f, self.temperature),
-                ],
-                1,
-            );
-        }
-        let (rows, cols) = cell_indices([h, w], &device);
+        let (t_z, t_x) = if self.cumulative {
+            self.cumulative_bev([h, w], fx, cx, cy, camera_height)
+        } else {
+            self.ground_bev([h, w], fx, fy, cx, cy, camera_height)
+        };
+        Tensor::cat(
+            vec![
+                sine_encode(t_z * (2.0 * PI), f, self.temperature),
+                sine_encode(t_x * (2.0 * PI), f, self.temperature),
+            ],
+            1,
+        )
+    }
+
+    /// The normalised ground position of each feature cell (see the [module docs](self)).
+    ///
+    /// # Shapes
+    /// - `fx`, `fy`, `cx`, `cy`: `[B, 1, 1]` at the feature map's scale; `camera_height`: `[B]`
+    /// - returns the depth and the lateral coordinate, `[B, H, W]` each
+    fn ground_bev(
+        &self,
+        [h, w]: [usize; 2],
+        fx: Tensor<3>,
+        fy: Tensor<3>,
+        cx: Tensor<3>,
+        cy: Tensor<3>,
+        camera_height: Tensor<1>,
+    ) -> (Tensor<3>, Tensor<3>) {
+        let [b, _, _] = fx.dims();
+        let (rows, cols) = cell_indices([h, w], &fx.device());
         let down = (rows - cy) / fy; // [B, H, 1]
         let across = (cols - cx) / fx; // [B, 1, W]
         let below = down.clone().greater_elem(0.0);
@@ -253,18 +272,10 @@ impl PositionEncoding {
         let t_z = t_z
             .expand([b, h, w])
             .mask_fill(above.clone(), ABOVE_HORIZON);
-        let t_x = t_x.mask_fill(above, ABOVE_HORIZON);
-        Tensor::cat(
-            vec![
-                sine_encode(t_z * (2.0 * PI), f, self.temperature),
-                sine_encode(t_x * (2.0 * PI), f, self.temperature),
-            ],
-            1,
-        )
+        (t_z, t_x.mask_fill(above, ABOVE_HORIZON))
     }
 
-    /// The reference code's cumulative BEV coordinates, already times `2 pi` (see the
-    /// [module docs](self)).
+    /// The reference code's cumulative BEV coordinates (see the [module docs](self)).
     ///
     /// # Shapes
     /// - `fx`, `cx`, `cy`: `[B, 1, 1]` at the feature map's scale; `camera_height`: `[B]`
@@ -299,10 +310,9 @@ impl PositionEncoding {
         let down = down.clone() / (down.narrow(1, 0, 1) + eps);
         let across = c.cumsum(2);
         let across = across.clone() / (across.narrow(2, w - 1, 1) + eps);
-        let scale = 2.0 * PI;
         (
-            down.mask_fill(removed.clone(), 1.0) * scale,
-            across.mask_fill(removed, 1.0) * scale,
+            down.mask_fill(removed.clone(), 1.0),
+            across.mask_fill(removed, 1.0),
         )
     }
 }
