@@ -509,14 +509,20 @@ class LaneHead(nn.Module):
 
 
 class ObjectHead(nn.Module):
-    def __init__(self, cfg, num_classes, d):
+    def __init__(self, cfg, num_classes, num_queries, d):
         super().__init__()
         self.class_embed = Mlp(d, cfg["hidden"], num_classes + 1, cfg["num_layers"])
         self.bbox_embed = Mlp(d, cfg["hidden"], 4, cfg["num_layers"])
         self.angle_embed = Mlp(d, cfg["hidden"], 1, cfg["num_layers"])
+        # BEV anchors (ObjectHeadConfig::anchors): the centre is an offset from each
+        # query's anchor, given as logits [M, 2].
+        self.anchor = nn.Parameter(torch.zeros(num_queries, 2)) if cfg.get("anchors") else None
 
     def forward(self, hs):
-        bbox = torch.sigmoid(self.bbox_embed(hs))
+        raw = self.bbox_embed(hs)
+        if self.anchor is not None:
+            raw = raw + torch.cat([self.anchor, torch.zeros_like(self.anchor)], 1).unsqueeze(0)
+        bbox = torch.sigmoid(raw)
         angle = torch.sigmoid(self.angle_embed(hs)) * math.pi
         return {"logits": self.class_embed(hs), "boxes": torch.cat([bbox, angle], 2)}
 
@@ -542,7 +548,9 @@ class Stsu(nn.Module):
         self.object_embed = nn.Embedding(cfg["num_object_queries"], d)
         self.left_object_embed = nn.Embedding(cfg["num_object_queries"], d)
         self.lane_head = LaneHead(cfg["lane_head"], d)
-        self.object_head = ObjectHead(cfg["object_head"], len(cfg["classes"]), d)
+        self.object_head = ObjectHead(
+            cfg["object_head"], len(cfg["classes"]), cfg["num_object_queries"], d
+        )
         self.register_buffer(
             "pixel_mean", torch.tensor(cfg["pixel_mean"]).view(1, 3, 1, 1), persistent=False
         )

@@ -297,7 +297,12 @@ impl StsuConfig {
             object_embed: embedding(self.num_object_queries),
             left_object_embed: embedding(self.num_object_queries),
             lane_head: self.lane_head.init(d, device),
-            object_head: self.object_head.init(self.classes.len(), d, device),
+            object_head: self.object_head.init(
+                self.classes.len(),
+                self.num_object_queries,
+                d,
+                device,
+            ),
             pixel_mean: self.pixel_mean,
             pixel_std: self.pixel_std,
             aux_loss: self.aux_loss,

@@ -945,7 +945,13 @@ impl Emitter {
     fn object_head(&mut self, hs: &Val, o: &ObjectHead) -> Result<(Val, Val), ExportError> {
         let p = "object_head";
         let logits = self.mlp(hs, &o.class_embed, 0, &format!("{p}.class_embed"))?;
-        let bbox = self.mlp(hs, &o.bbox_embed, 0, &format!("{p}.bbox_embed"))?;
+        let mut bbox = self.mlp(hs, &o.bbox_embed, 0, &format!("{p}.bbox_embed"))?;
+        if let Some(anchor) = &o.anchor {
+            let path = format!("{p}.anchor");
+            let (shape, data) = host(o.anchor_offsets(anchor.val()), &path)?;
+            let offsets = self.g.weight(&path, &shape, data);
+            bbox = self.g.binary("Add", &bbox, &offsets);
+        }
         let bbox = self.g.unary("Sigmoid", &bbox);
         let angle = self.mlp(hs, &o.angle_embed, 0, &format!("{p}.angle_embed"))?;
         let angle = self.g.unary("Sigmoid", &angle);
