@@ -260,12 +260,30 @@ impl Stsu {
             ],
             0,
         );
+        let (right, other) = match self.anchor_positions() {
+            Some(anchors) => {
+                let [n, _] = self.query_embed.weight.dims();
+                let [_, d] = anchors.dims();
+                let pos = Tensor::cat(vec![Tensor::zeros([n, d], &anchors.device()), anchors], 0);
+                (right + pos.clone(), other + pos)
+            }
+            None => (right, other),
+        };
         let [q, d] = right.dims();
         let mask = left.reshape([b, 1, 1]).expand([b, q, d]);
         right
             .unsqueeze::<3>()
             .expand([b, q, d])
             .mask_where(mask, other.unsqueeze::<3>().expand([b, q, d]))
+    }
+
+    /// With object anchors ([`crate::ObjectHeadConfig::anchors`]): what each object query's
+    /// embedding gets added, the encoding of its anchor's ground point
+    /// ([`PositionEncoding::ground_points`]), `[M, d_model]`; the same for both traffic
+    /// sides.
+    pub fn anchor_positions(&self) -> Option<Tensor<2>> {
+        let (x, z) = self.object_head.anchor_metres()?;
+        Some(self.position.ground_points(x, z))
     }
 }
 
@@ -301,6 +319,7 @@ impl StsuConfig {
                 self.classes.len(),
                 self.num_object_queries,
                 d,
+                self.postprocess.roi,
                 device,
             ),
             pixel_mean: self.pixel_mean,

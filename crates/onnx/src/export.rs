@@ -722,12 +722,22 @@ impl Emitter {
             da.extend(db);
             Ok((vec![1, sa[0] + sb[0], sa[1]], da))
         };
-        let (shape, right) = set(&net.query_embed, &net.object_embed, "query_embed")?;
-        let (_, other) = set(
+        let (shape, mut right) = set(&net.query_embed, &net.object_embed, "query_embed")?;
+        let (_, mut other) = set(
             &net.left_query_embed,
             &net.left_object_embed,
             "left_query_embed",
         )?;
+        // Object anchors: constants of the weights, added to both sets' object queries.
+        if let Some(pos) = net.anchor_positions() {
+            let (_, pos) = host(pos, "object_head.anchor")?;
+            let start = right.len() - pos.len();
+            for set in [&mut right, &mut other] {
+                for (q, p) in set[start..].iter_mut().zip(&pos) {
+                    *q += p;
+                }
+            }
+        }
         let right = self.g.weight("query_embed+object_embed", &shape, right);
         let other = self
             .g

@@ -47,6 +47,9 @@ pub struct ObjectHead {
     /// With [`ObjectHeadConfig::anchors`]: each query's anchor as `logit(u), logit(v)`,
     /// `[M, 2]`.
     pub anchor: Option<Param<Tensor<2>>>,
+    /// The BEV region `[x_min, x_max, z_min, z_max]` (metres) that `(u, v)` refer to
+    /// ([`crate::PostProcessConfig::roi`]).
+    pub roi: [f64; 4],
 }
 
 /// `n` anchors on a grid over the ROI, as normalised `(u, v)`: `round(sqrt(n / 2))` columns
@@ -75,6 +78,7 @@ impl ObjectHeadConfig {
         num_classes: usize,
         num_queries: usize,
         d_model: usize,
+        roi: [f64; 4],
         device: &Device,
     ) -> ObjectHead {
         let mlp = |out| MlpConfig::new(d_model, self.hidden, out, self.num_layers).init(device);
@@ -94,6 +98,7 @@ impl ObjectHeadConfig {
             bbox_embed: mlp(4),
             angle_embed: mlp(1),
             anchor,
+            roi,
         }
     }
 }
@@ -114,6 +119,17 @@ impl ObjectHead {
             logits,
             boxes: Tensor::cat(vec![bbox, angle], 2),
         }
+    }
+
+    /// The anchors in metres, `(x [M], z [M])`, when the head has them.
+    pub fn anchor_metres(&self) -> Option<(Tensor<1>, Tensor<1>)> {
+        let anchor = self.anchor.as_ref()?.val();
+        let [m, _] = anchor.dims();
+        let uv = sigmoid(anchor);
+        let [x_min, x_max, z_min, z_max] = self.roi;
+        let x = uv.clone().narrow(1, 0, 1).reshape([m]) * (x_max - x_min) + x_min;
+        let z = uv.narrow(1, 1, 1).reshape([m]) * (z_min - z_max) + z_max;
+        Some((x, z))
     }
 
     /// What the anchors add to the box MLP's 4 outputs before the sigmoid: `[1, M, 4]`, the
@@ -154,7 +170,7 @@ mod tests {
         let head = ObjectHeadConfig::new()
             .with_hidden(8)
             .with_anchors(true)
-            .init(3, 7, 16, &device);
+            .init(3, 7, 16, [-25.0, 25.0, 1.0, 50.0], &device);
         let hs = Tensor::<3>::zeros([2, 7, 16], &device);
         let raw = head.bbox_embed.forward(hs.clone());
         let out = head.forward(hs);
