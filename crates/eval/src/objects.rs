@@ -132,6 +132,10 @@ pub struct ObjectAccumulator {
     inst_fn: Vec<Vec<u64>>,
     gt_objects: Vec<u64>,
     pred_objects: Vec<u64>,
+    /// `[band]` GT objects and `[threshold][band]` of them matched at the threshold
+    /// ([`DEPTH_BANDS`]).
+    band_gt: Vec<u64>,
+    band_tp: Vec<Vec<u64>>,
     /// rows * cols cells, all zero between calls: bit 0 = GT, bit 1 = estimate.
     scratch: Vec<u8>,
 }
@@ -149,6 +153,8 @@ impl ObjectAccumulator {
             inst_fn: vec![vec![0; c]; t],
             gt_objects: vec![0; c],
             pred_objects: vec![0; c],
+            band_gt: vec![0; DEPTH_BANDS.len()],
+            band_tp: vec![vec![0; DEPTH_BANDS.len()]; t],
             scratch: Vec::new(),
         }
     }
@@ -184,6 +190,10 @@ impl ObjectAccumulator {
     fn add_instances(&mut self, cl: usize, gt: &[&Spans], est: &[&Spans]) {
         let n_thr = self.cfg.iou_thresholds.len();
         let (n_est, n_gt) = (est.len(), gt.len());
+        let bands: Vec<Option<usize>> = gt.iter().map(|g| depth_band(g)).collect();
+        for b in bands.iter().flatten() {
+            self.band_gt[*b] += 1;
+        }
         if n_est == 0 {
             for t in 0..n_thr {
                 self.inst_fn[t][cl] += n_gt as u64;
@@ -210,11 +220,15 @@ impl ObjectAccumulator {
             lsap::solve(n_est, n_gt, &cost, false).unwrap_or_else(|_| (Vec::new(), Vec::new()));
         let pairs = rows.len() as u64;
         for (t, &thr) in self.cfg.iou_thresholds.iter().enumerate() {
-            let tp = rows
-                .iter()
-                .zip(&cols)
-                .filter(|&(&r, &c)| iou[r * n_gt + c] >= thr)
-                .count() as u64;
+            let mut tp = 0u64;
+            for (&r, &c) in rows.iter().zip(&cols) {
+                if iou[r * n_gt + c] >= thr {
+                    tp += 1;
+                    if let Some(b) = bands[c] {
+                        self.band_tp[t][b] += 1;
+                    }
+                }
+            }
             self.inst_tp[t][cl] += tp;
             self.inst_fp[t][cl] += pairs - tp;
             self.inst_fn[t][cl] += pairs - tp;
@@ -242,6 +256,10 @@ impl ObjectAccumulator {
         self.seg.merge(&o.seg);
         add(&mut self.gt_objects, &o.gt_objects);
         add(&mut self.pred_objects, &o.pred_objects);
+        add(&mut self.band_gt, &o.band_gt);
+        for (a, b) in self.band_tp.iter_mut().zip(&o.band_tp) {
+            add(a, b);
+        }
         for t in 0..self.inst_tp.len() {
             add(&mut self.inst_tp[t], &o.inst_tp[t]);
             add(&mut self.inst_fp[t], &o.inst_fp[t]);
@@ -297,9 +315,56 @@ impl ObjectAccumulator {
                 fp,
                 fn_,
                 per_class,
+                by_depth: DEPTH_BANDS
+                    .iter()
+                    .enumerate()
+                    .map(|(b, &[z_min, z_max])| {
+                        let tp: Vec<u64> = self.band_tp.iter().map(|row| row[b]).collect();
+                        let gt = self.band_gt[b];
+                        DepthInstances {
+                            z_min,
+                            z_max,
+                            gt_objects: gt,
+                            recall: tp.iter().map(|&t| t as f64 / (gt as f64 + ieps)).collect(),
+                            tp,
+                        }
+                    })
+                    .collect(),
             },
         }
     }
+}
+
+/// The depth bands of [`InstanceMetrics::by_depth`]: `[z_min, z_max)` metres ahead of the
+/// camera, over the ROI's depth `[1, 50]` (the last band includes 50).
+pub const DEPTH_BANDS: [[f64; 2]; 5] = [
+    [1.0, 10.0],
+    [10.0, 20.0],
+    [20.0, 30.0],
+    [30.0, 40.0],
+    [40.0, 50.0],
+];
+
+/// The band of [`DEPTH_BANDS`] of a box from its cells: the depth of the middle of its
+/// rows (grid row `r` spans `z_max - (r + 1) res .. z_max - r res`, [`geom::Roi::default`]);
+/// `None` for a box without cells.
+fn depth_band(cells: &Spans) -> Option<usize> {
+    let roi = geom::Roi::default();
+    let (lo, hi) = cells
+        .iter()
+        .fold(None, |acc: Option<(u32, u32)>, (row, _, _)| match acc {
+            None => Some((row, row)),
+            Some((a, b)) => Some((a.min(row), b.max(row))),
+        })?;
+    let middle = (f64::from(lo) + f64::from(hi) + 1.0) / 2.0;
+    let z = roi.z_max - middle * roi.resolution;
+    let last = DEPTH_BANDS.len() - 1;
+    Some(
+        DEPTH_BANDS
+            .iter()
+            .position(|&[a, b]| z >= a && z < b)
+            .unwrap_or(if z < DEPTH_BANDS[0][0] { 0 } else { last }),
+    )
 }
 
 fn ratios(tp: &[u64], other: &[u64], eps: f64) -> Vec<f64> {
@@ -513,6 +578,25 @@ pub struct InstanceMetrics {
     pub fn_: Vec<u64>,
     /// The same per class.
     pub per_class: Vec<ClassInstances>,
+    /// Recall per depth band of the GT objects ([`DEPTH_BANDS`]; not in the reference code):
+    /// a GT object counts in the band of its box's middle row, and as found at a threshold
+    /// when the instance matching above pairs it with an estimate at that IoU or more.
+    pub by_depth: Vec<DepthInstances>,
+}
+
+/// Instance recall of the GT objects in one depth band.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DepthInstances {
+    /// The band's nearest depth (metres).
+    pub z_min: f64,
+    /// The band's farthest depth (metres).
+    pub z_max: f64,
+    /// GT objects in the band (every scored class).
+    pub gt_objects: u64,
+    /// Of them, matched at each threshold.
+    pub tp: Vec<u64>,
+    /// Recall per threshold, `tp / (gt_objects + instance_epsilon)`.
+    pub recall: Vec<f64>,
 }
 
 /// Instance counts of one class.
@@ -580,6 +664,34 @@ mod tests {
             rows: ROWS,
             cols: COLS,
         }
+    }
+
+    #[test]
+    fn recall_by_depth_counts_each_gt_box_in_the_band_of_its_middle_row() {
+        // Rows 0..=3 lie 49-50 m ahead (band 40-50), rows 188..=191 2-3 m (band 1-10),
+        // rows 100..=103 about 24 m (band 20-30). Only the near box is found, and the
+        // middle one at IoU 0.5 (half its rows).
+        let far = rect(CAR, 10, 0, 19, 3);
+        let near = rect(TRUCK, 50, 188, 59, 191);
+        let middle = rect(CAR, 100, 100, 109, 103);
+        let half = rect(CAR, 100, 100, 109, 101);
+        let m = run_with(
+            &cfg(),
+            &[sample(vec![far, near.clone(), middle], vec![near, half])],
+        );
+        let bands = &m.instance.by_depth;
+        assert_eq!(bands.len(), DEPTH_BANDS.len());
+        let gt: Vec<u64> = bands.iter().map(|b| b.gt_objects).collect();
+        assert_eq!(gt, [1, 0, 1, 0, 1]);
+        // Thresholds 0.1, 0.25, 0.5.
+        assert_eq!(bands[0].tp, [1, 1, 1]);
+        assert_eq!(bands[2].tp, [1, 1, 1]);
+        assert_eq!(bands[4].tp, [0, 0, 0]);
+        assert!((bands[0].recall[0] - 1.0 / (1.0 + IEPS)).abs() < 1e-12);
+        assert_eq!(bands[1].recall, [0.0; 3], "an empty band has recall 0");
+        // The bands add up to the pooled recall's counts.
+        let found: u64 = bands.iter().map(|b| b.tp[1]).sum();
+        assert_eq!(found, m.instance.tp[1]);
     }
 
     fn run_with(cfg: &ObjectProtocol, samples: &[ObjectSample]) -> ObjectMetrics {

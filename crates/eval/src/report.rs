@@ -260,6 +260,17 @@ impl fmt::Display for Report {
                 let _ = write!(out, "{:>11}", pct(*v));
             }
             out.push('\n');
+            for band in &i.by_depth {
+                let _ = write!(
+                    out,
+                    "{:<12}",
+                    format!("  {:.0}-{:.0} m", band.z_min, band.z_max)
+                );
+                for v in &band.recall {
+                    let _ = write!(out, "{:>11}", pct(*v));
+                }
+                let _ = writeln!(out, "   ({} GT)", band.gt_objects);
+            }
         }
         if let Some(ol) = &self.openlane {
             out.push_str("\nOpenLane-V2   DET_l  TOP_ll\n");
