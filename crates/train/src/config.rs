@@ -203,6 +203,7 @@ struct ModelSection {
     encoder_layers: Option<usize>,
     decoder_layers: Option<usize>,
     query_as_target: Option<bool>,
+    value_position: Option<bool>,
     dropout: Option<f64>,
     lane_queries: Option<usize>,
     object_queries: Option<usize>,
@@ -514,6 +515,24 @@ impl TrainConfig {
                 format!("must be [min, max] metres with 0 <= min <= max, got [{lo}, {hi}]"),
             );
         }
+        let weights = &self.loss.object_class_weights;
+        let classes = self.model.classes.len();
+        if !weights.is_empty() && weights.len() != classes {
+            return err(
+                "loss.object_class_weights",
+                format!(
+                    "expected one weight per class ({classes}: {}), got {}",
+                    self.model.classes.join(", "),
+                    weights.len()
+                ),
+            );
+        }
+        if let Some(w) = weights.iter().find(|w| !(w.is_finite() && **w >= 0.0)) {
+            return err(
+                "loss.object_class_weights",
+                format!("weights must be finite numbers >= 0, got {w}"),
+            );
+        }
         if self.loader.threads == 0 || self.loader.prefetch == 0 {
             return err("loader", "threads and prefetch must be at least 1".into());
         }
@@ -622,6 +641,9 @@ fn resolve_model(m: &ModelSection, path: &Path) -> Result<StsuConfig, ConfigErro
     }
     if let Some(v) = m.query_as_target {
         t.query_as_target = v;
+    }
+    if let Some(v) = m.value_position {
+        t.value_position = v;
     }
     if let Some(v) = m.dropout {
         t.dropout = v;
@@ -845,6 +867,15 @@ mod tests {
                 // The tiny preset's ResNet has 5 layers to freeze (the stem and 4 stages).
                 "steps = 1\n[model]\npreset = \"tiny\"\n[optimizer]\nfrozen_backbone_layers = 6\n",
                 "optimizer.frozen_backbone_layers",
+            ),
+            (
+                // One weight per class: the tiny preset has 6.
+                "steps = 1\n[model]\npreset = \"tiny\"\n[loss]\nobject_class_weights = [3.0, 5.0]\n",
+                "loss.object_class_weights",
+            ),
+            (
+                "steps = 1\n[model]\npreset = \"tiny\"\n[loss]\nobject_class_weights = [3, 5, 5, 12, 12, -1]\n",
+                "loss.object_class_weights",
             ),
         ] {
             match parse(text) {

@@ -47,6 +47,13 @@ pub struct LossWeights {
     /// DETR's `eos_coef` (most object queries are unmatched).
     #[config(default = 0.1)]
     pub object_no_object: f64,
+    /// Class weights of the object classes in the object cross-entropy, one per class in the
+    /// model's class order; empty: 1 for every class. The reference code weights its eight
+    /// nuScenes classes 3, 5, 5, 5, 10, 12, 12, 12 (car .. bicycle) against "no object" 1:
+    /// without such weights a model whose matching ignores the class predicts only the
+    /// common classes (docs/model.md §2.7).
+    #[config(default = "Vec::new()")]
+    pub object_class_weights: Vec<f64>,
     /// Weight of the positive pairs in the association BCE (PyTorch's `pos_weight`). About
     /// 5% of the matched pairs are edges; unbalanced, the BCE settles on the base rate and
     /// no pair passes the 0.4 threshold (recipe: 10).
@@ -336,7 +343,8 @@ impl SetCriterion {
     ///   each sample's matched queries (the diagonal included, target 0) against the
     ///   incidence of their targets; the mean over all pairs of the batch (0 when none);
     /// - `object_class`: cross-entropy over all `B x M` queries, target the matched class or
-    ///   "no object" (the last), class weights `[1, .., 1, object_no_object]`;
+    ///   "no object" (the last), class weights `[object_class_weights.., object_no_object]`
+    ///   (1 per class when `object_class_weights` is empty);
     /// - `object_center`, `object_size`: L1 over the matched boxes' 2 coordinates each,
     ///   divided by the batch's GT object count (at least 1);
     /// - `object_angle`: `|cos 2a - cos 2phi| + |sin 2a - sin 2phi|` summed over the
@@ -379,14 +387,40 @@ impl SetCriterion {
             let objects = t.num_objects().min(object_queries);
             n.lane_class += lanes as f64 + (lane_queries - lanes) as f64 * w.lane_no_object;
             n.pairs += (lanes * lanes) as f64;
-            n.object_class +=
-                objects as f64 + (object_queries - objects) as f64 * w.object_no_object;
+            n.object_class += self.matched_class_weight(t, object_queries)
+                + (object_queries - objects) as f64 * w.object_no_object;
             n.lanes += t.num_lanes() as f64;
             n.objects += t.num_objects() as f64;
         }
         n.lanes = n.lanes.max(1.0);
         n.objects = n.objects.max(1.0);
         n
+    }
+
+    /// The weight of one object class in the cross-entropy ([`LossWeights::object_class_weights`]).
+    fn object_class_weight(&self, class: usize) -> f64 {
+        self.weights
+            .object_class_weights
+            .get(class)
+            .copied()
+            .unwrap_or(1.0)
+    }
+
+    /// `sum w[class]` over the GT objects of `t` that `queries` object queries match: all of
+    /// them when there are at most `queries`, else their mean weight `queries` times (which
+    /// ones stay unmatched is known only after matching).
+    fn matched_class_weight(&self, t: &SampleTargets, queries: usize) -> f64 {
+        let all: f64 = t
+            .object_classes
+            .iter()
+            .map(|&c| self.object_class_weight(c))
+            .sum();
+        let n = t.num_objects();
+        if n <= queries {
+            all
+        } else {
+            all * queries as f64 / n as f64
+        }
     }
 
     /// [`Self::forward`] with the denominators given: those of a whole batch when `output`
@@ -539,7 +573,7 @@ impl SetCriterion {
         let device = objects.boxes.device();
         let matched = Matched::new(matches, m, |s| &s.objects);
         let y = matched.class_targets(b * m, c1 - 1, |s, t| targets[s].object_classes[t]);
-        let mut class_weights = vec![1.0; c1];
+        let mut class_weights: Vec<f64> = (0..c1).map(|c| self.object_class_weight(c)).collect();
         class_weights[c1 - 1] = self.weights.object_no_object;
         let class = weighted_cross_entropy(
             objects.logits.clone().reshape([b * m, c1]),

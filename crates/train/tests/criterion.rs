@@ -208,7 +208,11 @@ fn scalar_terms(
         for q in 0..m {
             let matched = matches[s].objects.iter().find(|p| p.0 == q);
             let y = matched.map_or(c1 - 1, |&(_, t)| targets[s].object_classes[t]);
-            let wy = if y == c1 - 1 { w.object_no_object } else { 1.0 };
+            let wy = if y == c1 - 1 {
+                w.object_no_object
+            } else {
+                w.object_class_weights.get(y).copied().unwrap_or(1.0)
+            };
             num -= wy * log_softmax(&layer.object_logits[s][q])[y];
             den += wy;
             if let Some(&(_, t)) = matched {
@@ -359,6 +363,31 @@ fn every_term_matches_a_scalar_computation() {
         "{}",
         got.object_center
     );
+}
+
+#[test]
+fn object_class_weights_weight_the_cross_entropy_and_its_denominator() {
+    let device = Device::flex().autodiff();
+    let (layer, targets) = case();
+    let t = layer.tensors(&device);
+    let plain = criterion(LossWeights::new(), false);
+    let weights = LossWeights::new().with_object_class_weights(vec![3.0, 12.0]);
+    let weighted = criterion(weights, false);
+    let (terms, matches) = weighted.forward(&output(&t, &[]), &targets);
+    let got = terms.values();
+    let want = scalar_terms(&layer, &targets, &matches, &weighted.weights);
+    assert_close(&got, &want, 1e-5);
+    // The denominator: sample 0's two objects (classes 1 and 0 here) weigh 12 + 3, its
+    // unmatched query and sample 1's three weigh 0.1 each.
+    let norms = weighted.normalizers(&output(&t, &[]), &targets);
+    let classes = &targets[0].object_classes;
+    let sum: f64 = classes.iter().map(|&c| [3.0, 12.0][c]).sum();
+    assert!(
+        (norms.object_class - (sum + 4.0 * 0.1)).abs() < 1e-12,
+        "{norms:?}"
+    );
+    let (plain_terms, _) = plain.forward(&output(&t, &[]), &targets);
+    assert!((plain_terms.values().object_class - got.object_class).abs() > 1e-4);
 }
 
 #[test]

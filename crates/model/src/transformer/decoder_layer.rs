@@ -17,6 +17,10 @@ pub struct TransformerDecoderLayerConfig {
     /// Dropout on attention weights, attention outputs and the feed-forward network.
     #[config(default = 0.1)]
     pub dropout: f64,
+    /// The cross-attention's values are `memory + pos` instead of `memory`
+    /// ([`super::TransformerConfig::value_position`]).
+    #[config(default = false)]
+    pub value_position: bool,
 }
 
 /// DETR's decoder layer (`forward_post`):
@@ -45,6 +49,8 @@ pub struct TransformerDecoderLayer {
     /// ([`super::attend`]; true when built).
     #[module(skip)]
     pub fused_attention: bool,
+    /// See [`TransformerDecoderLayerConfig::value_position`].
+    pub value_position: bool,
 }
 
 impl TransformerDecoderLayerConfig {
@@ -66,6 +72,7 @@ impl TransformerDecoderLayerConfig {
             norm3: norm(),
             dropout: DropoutConfig::new(self.dropout).init(),
             fused_attention: true,
+            value_position: self.value_position,
         }
     }
 }
@@ -91,12 +98,18 @@ impl TransformerDecoderLayer {
             tgt.clone(),
         );
         let tgt = self.norm1.forward(tgt + self.dropout.forward(attn));
+        let keys = memory.clone() + pos;
+        let values = if self.value_position {
+            keys.clone()
+        } else {
+            memory
+        };
         let cross = super::attend(
             self.fused_attention,
             &self.multihead_attn,
             tgt.clone() + query_pos,
-            memory.clone() + pos,
-            memory,
+            keys,
+            values,
         );
         let tgt = self.norm2.forward(tgt + self.dropout.forward(cross));
         let ff = self.linear2.forward(
