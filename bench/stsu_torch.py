@@ -421,10 +421,8 @@ class EncoderLayer(nn.Module):
 
 
 class DecoderLayer(nn.Module):
-    def __init__(self, d, heads, ff, value_position=False):
+    def __init__(self, d, heads, ff):
         super().__init__()
-        # TransformerConfig::value_position: the cross-attention's values carry pos too.
-        self.value_position = value_position
         self.self_attn = MultiHeadAttention(d, heads)
         self.multihead_attn = MultiHeadAttention(d, heads)
         self.linear1 = nn.Linear(d, ff)
@@ -436,9 +434,7 @@ class DecoderLayer(nn.Module):
     def forward(self, tgt, query_pos, memory, pos):
         q = tgt + query_pos
         tgt = self.norm1(tgt + self.self_attn(q, q, tgt))
-        keys = memory + pos
-        values = keys if self.value_position else memory
-        tgt = self.norm2(tgt + self.multihead_attn(tgt + query_pos, keys, values))
+        tgt = self.norm2(tgt + self.multihead_attn(tgt + query_pos, memory + pos, memory))
         return self.norm3(tgt + self.linear2(F.relu(self.linear1(tgt))))
 
 
@@ -457,9 +453,9 @@ class Transformer(nn.Module):
         super().__init__()
         d, h, ff = cfg["d_model"], cfg["n_heads"], cfg["d_ff"]
         self.encoder = Stack([EncoderLayer(d, h, ff) for _ in range(cfg["num_encoder_layers"])])
-        vp = cfg.get("value_position", False)
-        layers = [DecoderLayer(d, h, ff, vp) for _ in range(cfg["num_decoder_layers"])]
-        self.decoder = Stack(layers, nn.LayerNorm(d))
+        self.decoder = Stack(
+            [DecoderLayer(d, h, ff) for _ in range(cfg["num_decoder_layers"])], nn.LayerNorm(d)
+        )
         # The decoder starts from the query embeddings instead of zeros (absent = off).
         self.query_as_target = bool(cfg.get("query_as_target", False))
 

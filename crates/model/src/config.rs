@@ -19,7 +19,7 @@ pub const PRESETS: [&str; 4] = ["tiny", "small", "large", "stsu-reference"];
 /// Settings added to [`StsuConfig`] after checkpoints were first written, as
 /// `(path of the object, field, JSON value)`: the value gives the behaviour from before the
 /// setting existed. [`StsuConfig::load_compatible`] fills them in.
-pub const CONFIG_ADDITIONS: [(&str, &str, &str); 8] = [
+pub const CONFIG_ADDITIONS: [(&str, &str, &str); 7] = [
     ("head.aspp", "separable", "false"),
     ("position", "fixed_camera_height", "null"),
     ("lane_head", "num_logits", "2"),
@@ -27,7 +27,6 @@ pub const CONFIG_ADDITIONS: [(&str, &str, &str); 8] = [
     ("postprocess", "reference_boxes", "false"),
     ("", "input_resize", "\"Triangle\""),
     ("object_head", "anchors", "false"),
-    ("transformer", "value_position", "false"),
 ];
 
 /// A dotted path of [`CONFIG_ADDITIONS`] (`""` the top level) as a JSON pointer.

@@ -857,11 +857,10 @@ impl Emitter {
         let t = self.layer_norm(&t, &l.norm1, &format!("{path}.norm1"))?;
         let q2 = self.g.binary("Add", &t, query_pos);
         let k2 = self.g.binary("Add", memory, pos);
-        let v2 = if l.value_position { &k2 } else { memory };
         let cross = self.attention(
             &q2,
             &k2,
-            v2,
+            memory,
             &l.multihead_attn,
             &format!("{path}.multihead_attn"),
         )?;

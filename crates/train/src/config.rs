@@ -203,7 +203,6 @@ struct ModelSection {
     encoder_layers: Option<usize>,
     decoder_layers: Option<usize>,
     query_as_target: Option<bool>,
-    value_position: Option<bool>,
     dropout: Option<f64>,
     lane_queries: Option<usize>,
     object_queries: Option<usize>,
@@ -641,9 +640,6 @@ fn resolve_model(m: &ModelSection, path: &Path) -> Result<StsuConfig, ConfigErro
     }
     if let Some(v) = m.query_as_target {
         t.query_as_target = v;
-    }
-    if let Some(v) = m.value_position {
-        t.value_position = v;
     }
     if let Some(v) = m.dropout {
         t.dropout = v;

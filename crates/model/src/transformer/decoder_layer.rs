@@ -17,10 +17,6 @@ pub struct TransformerDecoderLayerConfig {
     /// Dropout on attention weights, attention outputs and the feed-forward network.
     #[config(default = 0.1)]
     pub dropout: f64,
-    /// The cross-attention's values are `memory + pos` instead of `memory`
-    /// ([`super::TransformerConfig::value_position`]).
-    #[config(default = false)]
-    pub value_position: bool,
 }
 
 /// DETR's decoder layer (`forward_post`):
@@ -49,8 +45,6 @@ pub struct TransformerDecoderLayer {
     /// ([`super::attend`]; true when built).
     #[module(skip)]
     pub fused_attention: bool,
-    /// See [`TransformerDecoderLayerConfig::value_position`].
-    pub value_position: bool,
 }
 
 impl TransformerDecoderLayerConfig {
@@ -72,7 +66,6 @@ impl TransformerDecoderLayerConfig {
             norm3: norm(),
             dropout: DropoutConfig::new(self.dropout).init(),
             fused_attention: true,
-            value_position: self.value_position,
         }
     }
 }
@@ -98,18 +91,12 @@ impl TransformerDecoderLayer {
             tgt.clone(),
         );
         let tgt = self.norm1.forward(tgt + self.dropout.forward(attn));
-        let keys = memory.clone() + pos;
-        let values = if self.value_position {
-            keys.clone()
-        } else {
-            memory
-        };
         let cross = super::attend(
             self.fused_attention,
             &self.multihead_attn,
             tgt.clone() + query_pos,
-            keys,
-            values,
+            memory.clone() + pos,
+            memory,
         );
         let tgt = self.norm2.forward(tgt + self.dropout.forward(cross));
         let ff = self.linear2.forward(

@@ -78,12 +78,6 @@ pub struct TransformerConfig {
     /// 100, falling to 0.015), while starting from the embeddings gave detection 0.64 at step 100.
     #[config(default = false)]
     pub query_as_target: bool,
-    /// The decoder's cross-attention also adds the memory's positional encoding to its
-    /// values (`v = memory + pos`; DETR and the paper: `v = memory`), so what a query reads
-    /// carries where it looked: with the BEV encoding, the ground position of the tokens it
-    /// attends to. See docs/model.md §2.7 for what it bought the object boxes.
-    #[config(default = false)]
-    pub value_position: bool,
 }
 
 impl TransformerConfig {
@@ -118,8 +112,7 @@ impl TransformerConfig {
         let enc = TransformerEncoderLayerConfig::new(self.d_model, self.n_heads, self.d_ff)
             .with_dropout(self.dropout);
         let dec = TransformerDecoderLayerConfig::new(self.d_model, self.n_heads, self.d_ff)
-            .with_dropout(self.dropout)
-            .with_value_position(self.value_position);
+            .with_dropout(self.dropout);
         Transformer {
             encoder: TransformerEncoder {
                 layers: (0..self.num_encoder_layers)
