@@ -21,11 +21,12 @@ pub struct ObjectHeadConfig {
     /// Give every object query a learned anchor, a BEV point `(u, v)` in the ROI's
     /// normalised coordinates: the query predicts its box centre as an offset from its anchor,
     /// `sigmoid(delta + logit(anchor))` (Deformable DETR's reference points, kept fixed over
-    /// the decoder layers). The anchors start on a grid over the ROI
-    /// ([`anchor_grid`]), so from the first step each query is matched to the objects near
-    /// its own anchor: without anchors the box centres of our presets did not learn (their
-    /// L1 stayed at the level of predicting one mean position, docs/model.md §2.6). Not in
-    /// the reference code (its published weights have none).
+    /// the decoder layers), and its position in the decoder is its embedding plus the BEV
+    /// encoding of the anchor's ground point ([`crate::Stsu::anchor_positions`]). The
+    /// anchors start on a grid over the ROI ([`anchor_grid`]), so from the first step each
+    /// query is matched to the objects near its own anchor when the matching is dominated by
+    /// the centre (docs/model.md §2.7). Not in the reference code (its published weights
+    /// have none).
     #[config(default = false)]
     pub anchors: bool,
 }
