@@ -956,9 +956,9 @@ impl Emitter {
         let p = "object_head";
         let logits = self.mlp(hs, &o.class_embed, 0, &format!("{p}.class_embed"))?;
         let mut bbox = self.mlp(hs, &o.bbox_embed, 0, &format!("{p}.bbox_embed"))?;
-        if let Some(anchor) = &o.anchor {
+        if let Some(offsets) = o.anchor_offsets() {
             let path = format!("{p}.anchor");
-            let (shape, data) = host(o.anchor_offsets(anchor.val()), &path)?;
+            let (shape, data) = host(offsets, &path)?;
             let offsets = self.g.weight(&path, &shape, data);
             bbox = self.g.binary("Add", &bbox, &offsets);
         }

@@ -49,9 +49,9 @@ pub struct LossWeights {
     pub object_no_object: f64,
     /// Class weights of the object classes in the object cross-entropy, one per class in the
     /// model's class order; empty: 1 for every class. The reference code weights its eight
-    /// nuScenes classes 3, 5, 5, 5, 10, 12, 12, 12 (car .. bicycle) against "no object" 1:
-    /// without such weights a model whose matching ignores the class predicts only the
-    /// common classes (docs/model.md §2.7).
+    /// nuScenes classes 3, 5, 5, 5, 10, 12, 12, 12 (car .. bicycle) against "no object" 1.
+    /// On our synthetic data that scheme flooded the scenes with pedestrians
+    /// (docs/model.md §2.7).
     #[config(default = "Vec::new()")]
     pub object_class_weights: Vec<f64>,
     /// Weight of the positive pairs in the association BCE (PyTorch's `pos_weight`). About

@@ -111,8 +111,8 @@ impl ObjectHead {
     pub fn forward(&self, hs: Tensor<3>) -> ObjectOutput {
         let logits = self.class_embed.forward(hs.clone());
         let mut bbox = self.bbox_embed.forward(hs.clone());
-        if let Some(anchor) = &self.anchor {
-            bbox = bbox + self.anchor_offsets(anchor.val());
+        if let Some(offsets) = self.anchor_offsets() {
+            bbox = bbox + offsets;
         }
         let bbox = sigmoid(bbox);
         let angle = sigmoid(self.angle_embed.forward(hs)) * PI;
@@ -133,12 +133,13 @@ impl ObjectHead {
         Some((x, z))
     }
 
-    /// What the anchors add to the box MLP's 4 outputs before the sigmoid: `[1, M, 4]`, the
-    /// anchor logits for the centre, 0 for the sides.
-    pub fn anchor_offsets(&self, anchor: Tensor<2>) -> Tensor<3> {
+    /// What the anchors add to the box MLP's 4 outputs before the sigmoid, when the head
+    /// has them: `[1, M, 4]`, the anchor logits for the centre, 0 for the sides.
+    pub fn anchor_offsets(&self) -> Option<Tensor<3>> {
+        let anchor = self.anchor.as_ref()?.val();
         let [m, _] = anchor.dims();
         let device = anchor.device();
-        Tensor::cat(vec![anchor, Tensor::zeros([m, 2], &device)], 1).unsqueeze_dim(0)
+        Some(Tensor::cat(vec![anchor, Tensor::zeros([m, 2], &device)], 1).unsqueeze_dim(0))
     }
 }
 
