@@ -317,21 +317,6 @@ class PositionEncoding(nn.Module):
             parts.append(self.bev(feat_size, image_size, intrinsics, camera_height))
         return torch.cat(parts, 1)
 
-    def ground_points(self, x, z):
-        """[M] metres -> [M, d]: image channels 0, BEV channels the ground encoding."""
-        parts = []
-        if self.image_channels:
-            parts.append(torch.zeros(x.shape[0], self.image_channels))
-        if self.bev_channels:
-            f = self.bev_channels // 2
-            z = z.clamp(1e-6, self.z_limit)
-            t_z = z.log1p() / math.log(1.0 + self.z_limit) if self.log else z / self.z_limit
-            t_x = (x.clamp(-self.x_limit, self.x_limit) + self.x_limit) / (2.0 * self.x_limit)
-            for t in (t_z, t_x):
-                enc = sine_encode((t * (2 * math.pi)).view(1, -1, 1), f, self.temperature)
-                parts.append(enc.reshape(f, -1).t())
-        return torch.cat(parts, 1)
-
     def image(self, size, batch):
         h, w = size
         f = self.image_channels // 2
@@ -524,26 +509,14 @@ class LaneHead(nn.Module):
 
 
 class ObjectHead(nn.Module):
-    def __init__(self, cfg, num_classes, num_queries, roi, d):
+    def __init__(self, cfg, num_classes, d):
         super().__init__()
         self.class_embed = Mlp(d, cfg["hidden"], num_classes + 1, cfg["num_layers"])
         self.bbox_embed = Mlp(d, cfg["hidden"], 4, cfg["num_layers"])
         self.angle_embed = Mlp(d, cfg["hidden"], 1, cfg["num_layers"])
-        # BEV anchors (ObjectHeadConfig::anchors): the centre is an offset from each
-        # query's anchor, given as logits [M, 2].
-        self.anchor = nn.Parameter(torch.zeros(num_queries, 2)) if cfg.get("anchors") else None
-        self.roi = roi
-
-    def anchor_metres(self):
-        uv = torch.sigmoid(self.anchor)
-        x_min, x_max, z_min, z_max = self.roi
-        return uv[:, 0] * (x_max - x_min) + x_min, uv[:, 1] * (z_min - z_max) + z_max
 
     def forward(self, hs):
-        raw = self.bbox_embed(hs)
-        if self.anchor is not None:
-            raw = raw + torch.cat([self.anchor, torch.zeros_like(self.anchor)], 1).unsqueeze(0)
-        bbox = torch.sigmoid(raw)
+        bbox = torch.sigmoid(self.bbox_embed(hs))
         angle = torch.sigmoid(self.angle_embed(hs)) * math.pi
         return {"logits": self.class_embed(hs), "boxes": torch.cat([bbox, angle], 2)}
 
@@ -569,13 +542,7 @@ class Stsu(nn.Module):
         self.object_embed = nn.Embedding(cfg["num_object_queries"], d)
         self.left_object_embed = nn.Embedding(cfg["num_object_queries"], d)
         self.lane_head = LaneHead(cfg["lane_head"], d)
-        self.object_head = ObjectHead(
-            cfg["object_head"],
-            len(cfg["classes"]),
-            cfg["num_object_queries"],
-            cfg["postprocess"]["roi"],
-            d,
-        )
+        self.object_head = ObjectHead(cfg["object_head"], len(cfg["classes"]), d)
         self.register_buffer(
             "pixel_mean", torch.tensor(cfg["pixel_mean"]).view(1, 3, 1, 1), persistent=False
         )
@@ -593,11 +560,6 @@ class Stsu(nn.Module):
         pos = self.position((hf, wf), (h, w), intrinsics, camera_height)
         right = torch.cat([self.query_embed.weight, self.object_embed.weight], 0)
         left = torch.cat([self.left_query_embed.weight, self.left_object_embed.weight], 0)
-        if self.object_head.anchor is not None:
-            # Object queries on BEV anchors: each gets its anchor's ground encoding added.
-            anchors = self.position.ground_points(*self.object_head.anchor_metres())
-            pad = torch.zeros(self.n_lanes, anchors.shape[1])
-            right, left = (t + torch.cat([pad, anchors], 0) for t in (right, left))
         query_pos = torch.where(left_hand_traffic.bool().view(b, 1, 1), left, right)
         tokens = lambda t: t.reshape(b, d, hf * wf).transpose(1, 2)  # noqa: E731
         hs = self.transformer(tokens(src), tokens(pos), query_pos)

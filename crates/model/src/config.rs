@@ -19,14 +19,13 @@ pub const PRESETS: [&str; 4] = ["tiny", "small", "large", "stsu-reference"];
 /// Settings added to [`StsuConfig`] after checkpoints were first written, as
 /// `(path of the object, field, JSON value)`: the value gives the behaviour from before the
 /// setting existed. [`StsuConfig::load_compatible`] fills them in.
-pub const CONFIG_ADDITIONS: [(&str, &str, &str); 7] = [
+pub const CONFIG_ADDITIONS: [(&str, &str, &str); 6] = [
     ("head.aspp", "separable", "false"),
     ("position", "fixed_camera_height", "null"),
     ("lane_head", "num_logits", "2"),
     ("lane_head", "endpoints", "false"),
     ("postprocess", "reference_boxes", "false"),
     ("", "input_resize", "\"Triangle\""),
-    ("object_head", "anchors", "false"),
 ];
 
 /// A dotted path of [`CONFIG_ADDITIONS`] (`""` the top level) as a JSON pointer.

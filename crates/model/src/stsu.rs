@@ -260,30 +260,12 @@ impl Stsu {
             ],
             0,
         );
-        let (right, other) = match self.anchor_positions() {
-            Some(anchors) => {
-                let [n, _] = self.query_embed.weight.dims();
-                let [_, d] = anchors.dims();
-                let pos = Tensor::cat(vec![Tensor::zeros([n, d], &anchors.device()), anchors], 0);
-                (right + pos.clone(), other + pos)
-            }
-            None => (right, other),
-        };
         let [q, d] = right.dims();
         let mask = left.reshape([b, 1, 1]).expand([b, q, d]);
         right
             .unsqueeze::<3>()
             .expand([b, q, d])
             .mask_where(mask, other.unsqueeze::<3>().expand([b, q, d]))
-    }
-
-    /// With object anchors ([`crate::ObjectHeadConfig::anchors`]): what each object query's
-    /// embedding gets added, the encoding of its anchor's ground point
-    /// ([`PositionEncoding::ground_points`]), `[M, d_model]`; the same for both traffic
-    /// sides.
-    pub fn anchor_positions(&self) -> Option<Tensor<2>> {
-        let (x, z) = self.object_head.anchor_metres()?;
-        Some(self.position.ground_points(x, z))
     }
 }
 
@@ -315,13 +297,7 @@ impl StsuConfig {
             object_embed: embedding(self.num_object_queries),
             left_object_embed: embedding(self.num_object_queries),
             lane_head: self.lane_head.init(d, device),
-            object_head: self.object_head.init(
-                self.classes.len(),
-                self.num_object_queries,
-                d,
-                self.postprocess.roi,
-                device,
-            ),
+            object_head: self.object_head.init(self.classes.len(), d, device),
             pixel_mean: self.pixel_mean,
             pixel_std: self.pixel_std,
             aux_loss: self.aux_loss,

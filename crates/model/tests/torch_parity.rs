@@ -104,15 +104,10 @@ fn output_stride_8_and_other_encodings_match_pytorch() {
 }
 
 #[test]
-fn decoder_started_from_the_queries_with_anchors_matches_pytorch() {
-    // The demo model's decoder: started from the query embeddings, objects on BEV anchors.
+fn decoder_started_from_the_queries_matches_pytorch() {
     let mut cfg = StsuConfig::tiny();
     cfg.transformer.query_as_target = true;
-    cfg.object_head.anchors = true;
-    parity(
-        &cfg,
-        "decoder_started_from_the_queries_with_anchors_matches_pytorch",
-    );
+    parity(&cfg, "decoder_started_from_the_queries_matches_pytorch");
 }
 
 /// The tensor `name` of a safetensors file.

@@ -722,22 +722,12 @@ impl Emitter {
             da.extend(db);
             Ok((vec![1, sa[0] + sb[0], sa[1]], da))
         };
-        let (shape, mut right) = set(&net.query_embed, &net.object_embed, "query_embed")?;
-        let (_, mut other) = set(
+        let (shape, right) = set(&net.query_embed, &net.object_embed, "query_embed")?;
+        let (_, other) = set(
             &net.left_query_embed,
             &net.left_object_embed,
             "left_query_embed",
         )?;
-        // Object anchors: constants of the weights, added to both sets' object queries.
-        if let Some(pos) = net.anchor_positions() {
-            let (_, pos) = host(pos, "object_head.anchor")?;
-            let start = right.len() - pos.len();
-            for set in [&mut right, &mut other] {
-                for (q, p) in set[start..].iter_mut().zip(&pos) {
-                    *q += p;
-                }
-            }
-        }
         let right = self.g.weight("query_embed+object_embed", &shape, right);
         let other = self
             .g
@@ -955,13 +945,7 @@ impl Emitter {
     fn object_head(&mut self, hs: &Val, o: &ObjectHead) -> Result<(Val, Val), ExportError> {
         let p = "object_head";
         let logits = self.mlp(hs, &o.class_embed, 0, &format!("{p}.class_embed"))?;
-        let mut bbox = self.mlp(hs, &o.bbox_embed, 0, &format!("{p}.bbox_embed"))?;
-        if let Some(offsets) = o.anchor_offsets() {
-            let path = format!("{p}.anchor");
-            let (shape, data) = host(offsets, &path)?;
-            let offsets = self.g.weight(&path, &shape, data);
-            bbox = self.g.binary("Add", &bbox, &offsets);
-        }
+        let bbox = self.mlp(hs, &o.bbox_embed, 0, &format!("{p}.bbox_embed"))?;
         let bbox = self.g.unary("Sigmoid", &bbox);
         let angle = self.mlp(hs, &o.angle_embed, 0, &format!("{p}.angle_embed"))?;
         let angle = self.g.unary("Sigmoid", &angle);

@@ -183,12 +183,11 @@ fn other_backbones_and_output_stride_8_match_burn() {
             "tiny, image encoding",
             &parity(&image, [64, 96], 51, onnx::AttentionOps::Portable),
         );
-        // The decoder started from the query embeddings, objects on BEV anchors.
+        // The decoder started from the query embeddings.
         let mut qtgt = StsuConfig::tiny();
         qtgt.transformer.query_as_target = true;
-        qtgt.object_head.anchors = true;
         check(
-            "tiny, query as target, anchors",
+            "tiny, query as target",
             &parity(&qtgt, [64, 112], 61, onnx::AttentionOps::Portable),
         );
     }

@@ -38,12 +38,10 @@ fn the_tolerance_check_is_live() {
 #[test]
 fn tract_runs_the_exported_graph() {
     // The tiny preset (ResNet, DETR's zero decoder target), the demo model's layout
-    // (MobileNetV2 with ReLU6, the ASPP's pooled branch, the query embeddings as target,
-    // objects on BEV anchors).
+    // (MobileNetV2 with ReLU6, the ASPP's pooled branch, the query embeddings as target).
     let mut mnv2 = StsuConfig::tiny();
     mnv2.backbone = BackboneConfig::MobileNetV2(MobileNetV2Config::new().with_width_mult(0.25));
     mnv2.transformer.query_as_target = true;
-    mnv2.object_head.anchors = true;
     mnv2.input_size = [64, 112];
     // And the stsu-reference layout (Xception-65, the separable ASPP, the cumulative BEV
     // encoding with its triangular sums and boolean masks).

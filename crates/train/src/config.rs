@@ -16,7 +16,6 @@
 //! preset = "small"
 //! input_size = [128, 224]
 //! d_model = 128
-//! object_anchors = true       # object queries with BEV anchors (model::ObjectHeadConfig)
 //! # ... or the whole model config: [model.full] (the JSON of a checkpoint's config.json)
 //!
 //! [matcher]                   # train::MatcherConfig fields
@@ -206,7 +205,6 @@ struct ModelSection {
     dropout: Option<f64>,
     lane_queries: Option<usize>,
     object_queries: Option<usize>,
-    object_anchors: Option<bool>,
     aspp_channels: Option<usize>,
     aux_loss: Option<bool>,
     classes: Option<Vec<String>>,
@@ -649,9 +647,6 @@ fn resolve_model(m: &ModelSection, path: &Path) -> Result<StsuConfig, ConfigErro
     }
     if let Some(v) = m.object_queries {
         cfg.num_object_queries = v;
-    }
-    if let Some(v) = m.object_anchors {
-        cfg.object_head.anchors = v;
     }
     if let Some(v) = m.aspp_channels {
         cfg.head.aspp.channels = v;

@@ -180,42 +180,6 @@ impl PositionEncoding {
         Tensor::cat(parts, 1)
     }
 
-    /// The encoding of ground points given in metres, as a query's position: the BEV
-    /// channels encode `(x, z)` exactly as [`Self::forward`] encodes a feature cell whose
-    /// ground point it is (the same clamps, normalisation and sines), the image channels are
-    /// 0 (a ground point has no place in the image without a camera). The reference's
-    /// cumulative encoding has no per-point form: its BEV channels get the ground encoding
-    /// too.
-    ///
-    /// # Shapes
-    /// - `x`, `z`: `[M]` -> `[M, image_channels + bev_channels]`
-    pub fn ground_points(&self, x: Tensor<1>, z: Tensor<1>) -> Tensor<2> {
-        let [m] = x.dims();
-        let device = x.device();
-        let mut parts = Vec::with_capacity(2);
-        if self.image_channels > 0 {
-            parts.push(Tensor::zeros([m, self.image_channels], &device));
-        }
-        if self.bev_channels > 0 {
-            let f = self.bev_channels / 2;
-            let z = z.clamp(1e-6, self.z_limit);
-            let t_z = if self.log {
-                z.log1p() / (1.0 + self.z_limit).ln()
-            } else {
-                z / self.z_limit
-            };
-            let t_x = (x.clamp(-self.x_limit, self.x_limit) + self.x_limit) / (2.0 * self.x_limit);
-            let encode = |t: Tensor<1>| {
-                sine_encode((t * (2.0 * PI)).reshape([1, m, 1]), f, self.temperature)
-                    .reshape([f, m])
-                    .transpose()
-            };
-            parts.push(encode(t_z));
-            parts.push(encode(t_x));
-        }
-        Tensor::cat(parts, 1)
-    }
-
     /// DETR's image encoding.
     ///
     /// # Shapes
