@@ -26,7 +26,7 @@ CENTRE_MATCHER = {"cost_object_class": 1.0, "cost_center": 10.0, "cost_size": 1.
 SHORT = {"steps": 500, "eval_every": 250}
 LONG = {"steps": 1900, "eval_every": 950}
 
-# run -> (duration, {section: {key: value}}); section "" is the top level.
+# run -> (top-level keys: the duration, {table: {key: value}} replaced in those tables).
 RUNS = {
     "demo-500": (SHORT, {"matcher": REFERENCE_MATCHER}),
     "loss-x3-500": (
