@@ -678,27 +678,20 @@ pub fn export_synthetic(
 
     // 3. Tables.
     let sensor_token = token(T_SENSOR, 0);
-    let categories: Vec<CategoryRecord> = [
-        "car",
-        "truck",
-        "bus",
-        "trailer",
-        "construction_vehicle",
-        "pedestrian",
-        "motorcycle",
-        "bicycle",
-    ]
-    .iter()
-    .enumerate()
-    .filter_map(|(k, c)| {
-        category_of(c).map(|name| CategoryRecord {
-            token: token(T_CATEGORY, k),
-            name: name.into(),
-            description: format!("bevgraph synthetic {c}"),
-            index: None,
+    let classes = scene::ClassList::nuscenes_reference();
+    let categories: Vec<CategoryRecord> = classes
+        .names()
+        .iter()
+        .enumerate()
+        .filter_map(|(k, c)| {
+            category_of(c).map(|name| CategoryRecord {
+                token: token(T_CATEGORY, k),
+                name: name.into(),
+                description: format!("bevgraph synthetic {c}"),
+                index: None,
+            })
         })
-    })
-    .collect();
+        .collect();
     let category_token = |class: &str| -> Option<String> {
         let name = category_of(class)?;
         categories
