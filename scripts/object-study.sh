@@ -4,8 +4,8 @@
 # check (16 training samples, scored on themselves). Writes docs/bench/object-study.json.
 #
 #   scripts/object-study.sh [OUT]        (default runs/object-study; about 2 hours on 2
-#                                          cores: 4 runs of 500 steps, 4 of 1,900 (one at
-#                                          224 x 400), one of 800)
+#                                          cores: 4 runs of 500 steps, 3 of 1,900 (one at
+#                                          224 x 400), 3 stopped at 950, one of 800)
 #
 # Interrupted runs resume. Needs the ImageNet MobileNetV2 weights (scripts/fetch-weights.sh)
 # and Python >= 3.11 (standard library only).
@@ -30,7 +30,9 @@ for cfg in "$out"/configs/*.toml; do
   if [[ -f $out/$run/done ]]; then continue; fi
   resume=()
   [[ -d $out/$run/last ]] && resume=(--resume)
-  "$bin" train --config "$cfg" --data "$data" --out "$out/$run" "${resume[@]}"
+  stop=()
+  [[ -f ${cfg%.toml}.stop ]] && stop=(--stop-at "$(cat "${cfg%.toml}.stop")")
+  "$bin" train --config "$cfg" --data "$data" --out "$out/$run" "${resume[@]}" "${stop[@]}"
   touch "$out/$run/done"
 done
 

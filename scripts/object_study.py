@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """The object-branch study of docs/model.md §2.7: its training configs and its summary.
 
-    object_study.py configs BASE.toml OUT     write OUT/<run>.toml for every run below
+    object_study.py configs BASE.toml OUT     write OUT/<run>.toml for every run below (and
+                                              OUT/<run>.stop: the step a shortened run stops at)
     object_study.py summary OUT               the runs' results as JSON on stdout
     object_study.py blind DATA                the centre L1 of image-blind fixed points
 
@@ -25,6 +26,15 @@ REFERENCE_MATCHER = {"cost_object_class": 3.0, "cost_center": 2.0, "cost_size": 
 CENTRE_MATCHER = {"cost_object_class": 1.0, "cost_center": 10.0, "cost_size": 1.0, "cost_angle": 0.25}
 SHORT = {"steps": 500, "eval_every": 250}
 LONG = {"steps": 1900, "eval_every": 950}
+# car, truck, bus, pedestrian, motorcycle, bicycle: the rare classes up, pedestrians (already
+# over-predicted) not.
+MILD_CLASS_WEIGHTS = [1.0, 2.5, 2.5, 1.0, 3.0, 3.0]
+# Runs stopped after this step (`train --stop-at`, the schedule still that of all their steps).
+STOP_AT = {
+    "centre-class-weights-950": 950,
+    "centre-class-weights-no-object-0.2-950": 950,
+    "centre-size-x5-950": 950,
+}
 
 # run -> (top-level keys: the duration, {table: {key: value}} replaced in those tables).
 RUNS = {
@@ -40,13 +50,18 @@ RUNS = {
     "centre-500": (SHORT, {"matcher": CENTRE_MATCHER}),
     "centre-1900": (LONG, {"matcher": CENTRE_MATCHER}),
     "centre-no-object-0.5-1900": (LONG, {"matcher": CENTRE_MATCHER, "loss": {"object_no_object": 0.5}}),
-    "centre-class-weights-1900": (
+    "centre-class-weights-950": (
+        LONG,
+        {"matcher": CENTRE_MATCHER, "loss": {"object_class_weights": MILD_CLASS_WEIGHTS}},
+    ),
+    "centre-class-weights-no-object-0.2-950": (
         LONG,
         {
             "matcher": CENTRE_MATCHER,
-            "loss": {"object_class_weights": [3.0, 5.0, 5.0, 12.0, 12.0, 12.0], "object_no_object": 1.0},
+            "loss": {"object_class_weights": MILD_CLASS_WEIGHTS, "object_no_object": 0.2},
         },
     ),
+    "centre-size-x5-950": (LONG, {"matcher": CENTRE_MATCHER, "loss": {"object_size": 5.0}}),
     "centre-224x400-1900": (LONG, {"matcher": CENTRE_MATCHER, "model": {"input_size": [224, 400]}}),
 }
 
@@ -85,6 +100,11 @@ def configs(base, out):
         tmp = path.with_suffix(".toml.tmp")
         tmp.write_text(f"# object study run {name} (scripts/object_study.py)\n" + to_toml(run))
         tmp.replace(path)
+        stop = path.with_suffix(".stop")
+        if name in STOP_AT:
+            stop.write_text(f"{STOP_AT[name]}\n")
+        elif stop.exists():
+            stop.unlink()
         print(name)
 
 

@@ -17,6 +17,7 @@ Examples:
   bevgraph train --config configs/train/synth-small.toml --data data/synth --out runs/small
   bevgraph train --data data/synth --out runs/small --resume            # after a stop or kill
   bevgraph train --data data/synth --out runs/small --resume --steps 3000   # train longer
+  bevgraph train --data data/synth --out runs/small --resume --stop-at 1000 # one piece of it
   bevgraph predict --checkpoint runs/small/best --dataset data/synth --out pred.jsonl
   bevgraph train --stage refine --config configs/refine/default.toml --data data/synth --out runs/small
 
@@ -57,6 +58,11 @@ pub struct TrainArgs {
     /// Train for this many steps in total (overrides the config's steps / epochs).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: Option<u64>,
+    /// Stop after this step (counted from the run's start), writing RUN/last, while the
+    /// schedule still runs to the full number of steps: train a long run in pieces, then
+    /// continue it with --resume (another --stop-at, or none to finish it).
+    #[arg(long, value_name = "STEP", value_parser = clap::value_parser!(u64).range(1..))]
+    pub stop_at: Option<u64>,
     /// `main` trains the network; `refine` trains the refinement net on the frozen network
     /// of the finished run in --out (--config is then a configs/refine/*.toml; it writes
     /// RUN/refine/).
@@ -202,7 +208,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     let opts = TrainOptions {
         run_dir: a.out.clone(),
         resume,
-        stop_at: None,
+        stop_at: a.stop_at,
     };
     let mut progress = Progress::new();
     let result = train::trainer::train(&cfg, &a.data, &opts, &mut progress);
@@ -222,6 +228,12 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         a.out.join(train::run::LAST).display(),
         a.out.join(train::run::BEST).display(),
     );
+    if a.stop_at.is_some_and(|s| summary.steps >= s) {
+        crate::outln!(
+            "stopped at step {} (--stop-at): continue with --resume",
+            summary.steps
+        );
+    }
     Ok(())
 }
 

@@ -1,6 +1,7 @@
 //! `bevgraph train` end to end with the synth-tiny preset on a tiny synthetic dataset:
-//! it trains, logs, writes checkpoints that `bevgraph predict` loads, resumes at the right
-//! step, and rejects bad configs and used run directories with clear messages.
+//! it trains (in pieces with --stop-at), logs, writes checkpoints that `bevgraph predict`
+//! loads, resumes at the right step, and rejects bad configs and used run directories with
+//! clear messages.
 
 use std::path::Path;
 
@@ -43,6 +44,7 @@ fn trains_predicts_and_resumes() {
     let data = tmp.path().join("data");
     synth(&data);
     let run = tmp.path().join("run");
+    // In two pieces: --stop-at 4 of the 6 steps, then --resume to the end.
     let out = ok(bevgraph(&[
         "train",
         "--config",
@@ -51,10 +53,28 @@ fn trains_predicts_and_resumes() {
         s(&data),
         "--out",
         s(&run),
+        "--stop-at",
+        "4",
     ]));
     let text = stdout(&out);
-    assert!(text.contains("trained steps 0..6"), "{text}");
+    assert!(text.contains("trained steps 0..4"), "{text}");
     assert!(text.contains("eval at step 3"), "{text}");
+    assert!(
+        text.contains("stopped at step 4 (--stop-at): continue with --resume"),
+        "{text}"
+    );
+    let out = ok(bevgraph(&[
+        "train",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run),
+        "--resume",
+    ]));
+    let text = stdout(&out);
+    assert!(text.contains("resuming at step 4 of 6"), "{text}");
+    assert!(text.contains("trained steps 4..6"), "{text}");
+    assert!(!text.contains("stopped at"), "{text}");
     let log = std::fs::read_to_string(run.join("log.jsonl")).expect("log");
     let steps = log
         .lines()

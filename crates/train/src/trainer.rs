@@ -398,7 +398,8 @@ pub fn train(
     let mut last_flush = Instant::now();
     let t_run = Instant::now();
     let mut trained = 0u64;
-    while state.step < total {
+    // A resumed run already at its `stop_at` trains nothing.
+    while state.step < total && opts.stop_at.is_none_or(|s| state.step < s) {
         let step = state.step;
         let t0 = Instant::now();
         let batch = match loader.next_batch() {
