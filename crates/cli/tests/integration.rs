@@ -10,8 +10,12 @@ mod export_cli;
 mod kill;
 mod limits;
 mod malformed;
+// The real nuScenes frame as a data root: the data crate's test helper, shared as a file.
+#[path = "../../data/tests/nuscenes_common/mod.rs"]
+mod nuscenes_common;
 mod predict_cli;
 mod prepare_cli;
+mod real_frame;
 mod report_browser;
 mod stsu_reference;
 mod synth_cli;
