@@ -20,20 +20,23 @@
 //! # The labels
 //!
 //! [`shift_scene`]: every centerline and object moves by `-beta` in `z` and is clipped
-//! again by the rules of [`crate::groundtruth`]: a lane keeps the part of its curve whose
-//! grid cells lie in the ROI and the camera's horizontal field of view, is dropped with
-//! fewer than [`MIN_VISIBLE_CELLS`] such cells, and is refitted with the same number of
-//! control points; edges keep only surviving lanes; an object is kept when a footprint
-//! corner lies in the ROI and the field of view. The visibility mask is not moved: the
-//! shifted scene has none (training does not use it).
+//! again by the ground truth's own functions ([`crate::groundtruth`], docs/protocol.md §4),
+//! as if the world had been labelled from the moved camera: a lane, cut into points at most
+//! the lane resolution apart as a map lane is, keeps the points whose grid cells are in the
+//! field-of-view mask, is dropped with fewer than [`MIN_VISIBLE_CELLS`] such cells and is
+//! refitted from those points (with the ground truth's number of control points); edges keep
+//! only surviving lanes; an object is kept when a footprint corner lies in the ROI and its
+//! cell is in the mask. The visibility mask is not moved: the shifted scene has none
+//! (training does not use it).
 
-use std::collections::HashSet;
-
-use geom::{BevBox, Bezier, Parametrisation, Pinhole, Point, Roi};
+use geom::{BevBox, Bezier, Mask, Parametrisation, Pinhole, Point, Roi};
 use image::{Rgb, RgbImage};
 use scene::{Centerline, LaneGraph, Object, Scene};
 
-use crate::groundtruth::{LANE_RESOLUTION, MIN_VISIBLE_CELLS};
+use crate::groundtruth::{
+    LANE_RESOLUTION, MIN_VISIBLE_CELLS, ViewGrid, discretise, fit_centerline, fov_mask,
+    object_in_view,
+};
 
 /// Where the original camera saw what the camera moved `beta` metres forward sees at
 /// `pixel` (`[u, v]`, pixels), under a flat world at `camera_height` below the camera.
@@ -102,10 +105,12 @@ pub fn shift_scene(
     beta: f64,
     fit: Parametrisation,
 ) -> Scene {
+    let fov = fov_mask(roi, camera);
+    let mut grid = ViewGrid::new(roi, &fov);
     let mut kept: Vec<Option<usize>> = Vec::with_capacity(scene.lanes.lanes.len());
     let mut lanes = Vec::new();
     for lane in &scene.lanes.lanes {
-        match shift_lane(lane, roi, camera, beta, fit) {
+        match shift_lane(lane, roi, &mut grid, beta, fit) {
             Some(l) => {
                 kept.push(Some(lanes.len()));
                 lanes.push(l);
@@ -132,7 +137,7 @@ pub fn shift_scene(
     let objects = scene
         .objects
         .iter()
-        .filter_map(|o| shift_object(o, roi, camera, beta))
+        .filter_map(|o| shift_object(o, roi, &fov, beta))
         .collect();
     Scene {
         token: scene.token.clone(),
@@ -147,54 +152,50 @@ pub fn shift_scene(
     }
 }
 
-/// One lane moved by `-beta` in z and clipped; `None` when too little of it stays visible.
+/// One lane moved by `-beta` in z, clipped by the ground truth's own rule (docs/protocol.md
+/// §4.3: the cells of its points, at most [`LANE_RESOLUTION`] apart, in the field-of-view
+/// mask; at least [`MIN_VISIBLE_CELLS`] of them); `None` when too little of it stays visible.
+/// A lane the move does not clip keeps its curve (the ground truth of the moved world would
+/// fit the same points); a clipped one is refitted from its visible points
+/// ([`fit_centerline`]). The score is kept.
 fn shift_lane(
     lane: &Centerline,
     roi: &Roi,
-    camera: &Pinhole,
+    grid: &mut ViewGrid<'_>,
     beta: f64,
     fit: Parametrisation,
 ) -> Option<Centerline> {
     let moved: Vec<Point> = lane.points.iter().map(|p| [p[0], p[1] - beta]).collect();
-    let curve = Bezier::new(moved).ok()?;
-    // Sample at most half the lane resolution apart (the curve length from a polyline).
-    let coarse = curve.sample(64);
-    let length: f64 = coarse.windows(2).map(|w| geom::distance(w[0], w[1])).sum();
-    let n = ((length / (0.5 * LANE_RESOLUTION)).ceil() as usize + 1).clamp(2, 4000);
-    let mut cells = HashSet::new();
-    let mut visible = Vec::new();
-    for p in curve.sample(n) {
-        let Some((r, c)) = roi.cell_of(p) else {
-            continue;
-        };
-        let [cx, cz] = roi.cell_center(r, c);
-        if !camera.in_horizontal_fov(cx, cz) {
-            continue;
-        }
-        cells.insert((r, c));
-        visible.push(roi.to_normalised(p));
-    }
-    if cells.len() < MIN_VISIBLE_CELLS {
+    let curve = Bezier::new(moved.clone()).ok()?;
+    // The curve as the map's polyline would be: a fine polyline cut into steps of at most
+    // the lane resolution, as the ground truth cuts a map lane.
+    let points = discretise(&curve.sample(CURVE_SAMPLES), LANE_RESOLUTION);
+    let mut visible = Vec::with_capacity(points.len());
+    if grid.visible(points.iter().copied(), &mut visible) < MIN_VISIBLE_CELLS {
         return None;
     }
-    let refit = Bezier::fit(&visible, lane.points.len(), fit)
-        .ok()?
-        .clipped(0.0, 1.0);
+    let points = if visible.len() == points.len() {
+        moved
+    } else {
+        fit_centerline(&visible, roi, fit)?.points
+    };
     Some(Centerline {
-        points: refit.control().iter().map(|&q| roi.to_metres(q)).collect(),
+        points,
         score: lane.score,
     })
 }
 
-/// One object moved by `-beta` in z; `None` when no footprint corner stays in the ROI and
-/// the field of view.
-fn shift_object(o: &Object, roi: &Roi, camera: &Pinhole, beta: f64) -> Option<Object> {
+/// Points of a moved curve before it is cut at the lane resolution: a quadratic over the
+/// 50 m ROI is then within millimetres of its polyline.
+const CURVE_SAMPLES: usize = 256;
+
+/// One object moved by `-beta` in z; `None` when it leaves the view by the ground truth's
+/// rule ([`object_in_view`]: a footprint corner in the ROI whose cell is in the field-of-view
+/// mask).
+fn shift_object(o: &Object, roi: &Roi, fov: &Mask, beta: f64) -> Option<Object> {
     let center = [o.center[0], o.center[1] - beta];
     let corners = BevBox::new(center, o.length, o.width, o.yaw).corners();
-    let seen = corners
-        .iter()
-        .any(|&c| roi.contains(c) && camera.in_horizontal_fov(c[0], c[1]));
-    seen.then(|| Object {
+    object_in_view(roi, fov, &corners).then(|| Object {
         center,
         ..o.clone()
     })
@@ -320,6 +321,139 @@ mod tests {
         assert_eq!(out.objects[0].center, [1.0, 16.0]);
         assert_eq!(out.objects[0].yaw, car.yaw);
         assert_eq!(out.visibility, None);
+    }
+
+    /// An augmented sample's labels are the ground truth's rules applied to the world seen
+    /// from the moved camera. The labels know only the original ROI, so the world is first
+    /// cut to it (objects outside the original labels removed, lane points beyond the far
+    /// edge dropped): the moved camera's ROI reaches `beta` metres farther, where the
+    /// augmentation has nothing to show. Level cameras: the augmentation's flat world ignores
+    /// pitch and roll, so only for them is the move an exact shift of the BEV frame.
+    #[test]
+    fn shifted_labels_are_the_ground_truth_of_the_moved_camera() {
+        use crate::groundtruth::ground_truth;
+        use crate::worldgen::{WorldConfig, generate_world, sample_rng};
+        use scene::ClassList;
+
+        let (cfg, roi, classes) = (WorldConfig::default(), Roi::default(), ClassList::paper());
+        let fit = Parametrisation::ChordLength;
+        // A lane this long covers more than 10 cells whatever its direction.
+        const SHORT: f64 = 4.0;
+        let length = |l: &Centerline| -> f64 {
+            l.points
+                .windows(2)
+                .map(|w| geom::distance(w[0], w[1]))
+                .sum()
+        };
+        // The largest distance between corresponding points of two curves.
+        let apart = |a: &Centerline, b: &Centerline| -> f64 {
+            let curve = |l: &Centerline| Bezier::new(l.points.clone()).expect("a curve").sample(50);
+            curve(a)
+                .iter()
+                .zip(&curve(b))
+                .map(|(p, q)| geom::distance(*p, *q))
+                .fold(0.0, f64::max)
+        };
+        let (mut objects, mut lanes, mut borderline, mut gaps) = (0, 0, 0, Vec::new());
+        for seed in 0..40 {
+            let (mut world, mut rig) = generate_world(&mut sample_rng(5, seed), &cfg);
+            rig.pitch = 0.0;
+            rig.roll = 0.0;
+            let beta = 0.5 + 3.5 * (seed as f64 / 40.0);
+            let original = ground_truth(&world, &rig, &roi, &classes, fit);
+            // The world as far as the original labels go.
+            world.objects.retain(|o| {
+                let c = rig.ground_to_bev(o.center);
+                original
+                    .scene
+                    .objects
+                    .iter()
+                    .any(|g| geom::distance(g.center, c) < 1e-6)
+            });
+            // (the grid's far edge: the last row of cells ends half a cell before z_max)
+            for lane in &mut world.lanes {
+                lane.centerline.retain(|&p| {
+                    let z = rig.ground_to_bev(p)[1];
+                    z < roi.z_min || roi.cell_of([0.0, z]).is_some()
+                });
+            }
+            let (s, c) = rig.heading.sin_cos();
+            rig.position = [rig.position[0] + beta * c, rig.position[1] + beta * s];
+            let moved = ground_truth(&world, &rig, &roi, &classes, fit).scene;
+            let shifted = shift_scene(&original.scene, &roi, &rig.intrinsics, beta, fit);
+
+            // Objects: the same kept set, the same boxes.
+            assert_eq!(shifted.objects.len(), moved.objects.len(), "seed {seed}");
+            for (a, b) in shifted.objects.iter().zip(&moved.objects) {
+                assert_eq!(a.class, b.class, "seed {seed}");
+                assert!(
+                    geom::distance(a.center, b.center) < 1e-6,
+                    "seed {seed}: {a:?} {b:?}"
+                );
+                assert!((a.length - b.length).abs() < 1e-6 && (a.width - b.width).abs() < 1e-6);
+            }
+            objects += moved.objects.len();
+            // Lanes: the same lanes and edges, the curves as close as the original fit is to
+            // the map (the augmentation refits a clipped lane's fitted curve, not the map). Both
+            // lists follow the world's lane order; a lane near the 10-cell limit may count
+            // one cell more or less from the fitted curve, so a short lane may be in one
+            // list only.
+            let (a, b) = (&shifted.lanes.lanes, &moved.lanes.lanes);
+            let (mut pairs, mut i, mut j) = (Vec::new(), 0, 0);
+            while i < a.len() || j < b.len() {
+                let gap = (i < a.len() && j < b.len()).then(|| apart(&a[i], &b[j]));
+                if let Some(d) = gap.filter(|&d| d < 1.5) {
+                    gaps.push(d);
+                    pairs.push((i, j));
+                    (i, j) = (i + 1, j + 1);
+                } else if i < a.len() && length(&a[i]) < SHORT {
+                    (i, borderline) = (i + 1, borderline + 1);
+                } else if j < b.len() && length(&b[j]) < SHORT {
+                    (j, borderline) = (j + 1, borderline + 1);
+                } else {
+                    panic!(
+                        "seed {seed}: lane {i} of the shifted labels, {j} of the moved camera's: {:?} {:?} orig {:?}",
+                        a.get(i),
+                        b.get(j),
+                        original.scene.lanes.lanes.get(i)
+                    );
+                }
+            }
+            let edges = |edges: &[[usize; 2]], side: fn(&(usize, usize)) -> usize| {
+                let at = |k: usize| pairs.iter().position(|p| side(p) == k);
+                let mut e: Vec<[usize; 2]> = edges
+                    .iter()
+                    .filter_map(|&[x, y]| Some([at(x)?, at(y)?]))
+                    .collect();
+                e.sort_unstable();
+                e
+            };
+            assert_eq!(
+                edges(&shifted.lanes.edges, |p| p.0),
+                edges(&moved.lanes.edges, |p| p.1),
+                "seed {seed}"
+            );
+            lanes += moved.lanes.lanes.len();
+        }
+        assert!(
+            objects > 100 && lanes > 100,
+            "{objects} objects, {lanes} lanes"
+        );
+        gaps.sort_by(f64::total_cmp);
+        let (median, p95) = (gaps[gaps.len() / 2], gaps[gaps.len() * 95 / 100]);
+        eprintln!(
+            "{objects} objects, {lanes} lanes ({borderline} short ones in one list only); \
+             curves apart by {median:.4} m (median), {p95:.3} m (95%), {:.3} m (most)",
+            gaps[gaps.len() - 1]
+        );
+        assert!(
+            borderline * 20 < lanes,
+            "{borderline} of {lanes} lanes in one list only"
+        );
+        // A lane the move does not clip keeps its curve exactly; a clipped one differs by
+        // the fit's error (measured: 1.3 cm median, 23 cm at the 95th percentile, 60 cm at
+        // most), amplified where a lane runs along the edge of the view.
+        assert!(median < 0.05 && p95 < 0.5, "median {median} m, 95% {p95} m");
     }
 
     /// A lane crossing the near edge after the move keeps only its visible part.
