@@ -11,6 +11,8 @@
 //! checkpoint_every = 100      # RUN/last (0: only at the end)
 //! eval_limit = 300            # validate on at most this many val samples (0: all)
 //! pretrained = ".cache/weights/mobilenet_v2-b0353104.pth"   # or "none"
+//! # init = "models/stsu"     # or start from a checkpoint directory: its network and weights
+//! #                          # (then no [model] and no pretrained)
 //!
 //! [model]                     # a preset plus overrides ...
 //! preset = "small"
@@ -233,7 +235,8 @@ struct RawConfig {
     checkpoint_every: Option<u64>,
     eval_limit: Option<usize>,
     pretrained: Option<String>,
-    model: ModelSection,
+    init: Option<String>,
+    model: Option<ModelSection>,
     matcher: Option<Value>,
     loss: Option<Value>,
     #[serde(default)]
@@ -276,6 +279,10 @@ pub struct TrainConfig {
     pub model: StsuConfig,
     /// ImageNet weights for the backbone (`None`: train from scratch).
     pub pretrained: Option<PathBuf>,
+    /// A checkpoint directory (`config.json` + `model.bpk`) whose weights start the run:
+    /// fine-tuning a trained or imported model (`bevgraph import stsu`). The network is then
+    /// the checkpoint's ([`TrainConfig::model`] is its config) and `pretrained` is unused.
+    pub init: Option<PathBuf>,
     /// Hungarian matching costs.
     pub matcher: MatcherConfig,
     /// Loss weights.
@@ -388,7 +395,21 @@ impl TrainConfig {
             key: key.to_owned(),
             message,
         };
-        let model = resolve_model(&raw.model, path)?;
+        let init = raw.init.as_deref().map(PathBuf::from);
+        let model = match (&raw.model, &init) {
+            (Some(m), _) => resolve_model(m, path)?,
+            (None, Some(dir)) => {
+                model::checkpoint::read_config(&dir.join(model::checkpoint::CONFIG_FILE))
+                    .map_err(|e| invalid("init", e.to_string()))?
+            }
+            (None, None) => {
+                return Err(invalid(
+                    "model",
+                    "missing: give a [model] table, or init (a checkpoint directory to start from)"
+                        .into(),
+                ));
+            }
+        };
         let matcher = burn_config(raw.matcher, MatcherConfig::new(), "matcher", path)?;
         let loss = burn_config(raw.loss, LossWeights::new(), "loss", path)?;
         let duration = match (raw.steps, raw.epochs) {
@@ -418,7 +439,16 @@ impl TrainConfig {
         };
         let pretrained = match raw.pretrained.as_deref() {
             Some("none") | Some("") => None,
+            Some(p) if init.is_some() => {
+                return Err(invalid(
+                    "pretrained",
+                    format!(
+                        "{p}: init gives every weight of the network; set pretrained = \"none\" or leave it out"
+                    ),
+                ));
+            }
             Some(p) => Some(PathBuf::from(p)),
+            None if init.is_some() => None,
             None => match model.backbone {
                 model::backbone::BackboneConfig::MobileNetV2(_) => {
                     Some(PathBuf::from(DEFAULT_PRETRAINED))
@@ -430,6 +460,7 @@ impl TrainConfig {
         let cfg = TrainConfig {
             model,
             pretrained,
+            init,
             matcher,
             loss,
             optimizer: raw.optimizer,
@@ -470,15 +501,6 @@ impl TrainConfig {
             return err("batch_size", "must be at least 1".into());
         }
         workers_fit(self.workers, self.batch_size).or_else(|m| err("workers", m))?;
-        if self.model.lane_head.num_logits != 2 {
-            return err(
-                "model.lane_head.num_logits",
-                format!(
-                    "training uses 2 lane logits (no lane, lane); {} is the layout of imported reference models",
-                    self.model.lane_head.num_logits
-                ),
-            );
-        }
         let backbone_lr = self.optimizer.backbone_lr;
         if !(backbone_lr.is_finite() && backbone_lr >= 0.0) {
             return err(
@@ -550,6 +572,7 @@ impl TrainConfig {
             "checkpoint_every": self.checkpoint_every,
             "eval_limit": self.eval_limit,
             "pretrained": self.pretrained.as_ref().map_or("none".to_owned(), |p| p.display().to_string()),
+            "init": self.init.as_ref().map(|p| p.display().to_string()),
             "model": {"full": model},
             "matcher": burn_value(burn::config::config_to_json(&self.matcher)),
             "loss": burn_value(burn::config::config_to_json(&self.loss)),
@@ -756,6 +779,52 @@ mod tests {
         );
         let small = parse("steps = 1\n[model]\npreset = \"small\"\n").expect("valid");
         assert_eq!(small.pretrained, Some(PathBuf::from(DEFAULT_PRETRAINED)));
+    }
+
+    /// `init = DIR`: the network is the checkpoint's, no backbone weights; the resolved
+    /// config reads back (a resume); a wrong directory, a pretrained path beside it and a
+    /// config with neither [model] nor init are named.
+    #[test]
+    fn init_takes_the_network_of_a_checkpoint() {
+        let tmp = tempfile::tempdir().expect("tmp");
+        let mut net = StsuConfig::tiny();
+        net.lane_head.num_logits = 3;
+        let device = burn::prelude::Device::flex();
+        model::checkpoint::save(tmp.path(), &net.init(&device), &net).expect("save");
+        let dir = tmp.path().display().to_string();
+        let c = parse(&format!("steps = 2\ninit = {dir:?}\n")).expect("valid");
+        assert_eq!(c.init.as_deref(), Some(tmp.path()));
+        assert_eq!(c.pretrained, None);
+        assert_eq!(c.model.lane_head.num_logits, 3);
+        let again = TrainConfig::from_value(
+            serde_json::from_str(&c.to_json()).expect("json"),
+            Path::new("train.json"),
+        )
+        .expect("reads back");
+        assert_eq!(again.init, c.init);
+        assert_eq!(again.to_json(), c.to_json());
+
+        let msg = |text: String| parse(&text).expect_err("refused").to_string();
+        let missing = msg(format!(
+            "steps = 2\ninit = {:?}\n",
+            tmp.path().join("nope").display()
+        ));
+        assert!(
+            missing.contains("init") && missing.contains("nope"),
+            "{missing}"
+        );
+        let both = msg(format!(
+            "steps = 2\ninit = {dir:?}\npretrained = \"w.pth\"\n"
+        ));
+        assert!(
+            both.contains("pretrained") && both.contains("init gives every weight"),
+            "{both}"
+        );
+        let neither = msg("steps = 2\n".into());
+        assert!(
+            neither.contains("model") && neither.contains("init"),
+            "{neither}"
+        );
     }
 
     #[test]

@@ -337,6 +337,8 @@ impl SetCriterion {
     /// DETR). Per layer:
     /// - `lane_class`: cross-entropy over all `B x N` queries, target 1 for matched queries
     ///   and 0 ("no lane") otherwise, class weights `[lane_no_object, 1]`, weighted mean;
+    ///   with three lane logits (the reference code's layout) the unmatched target is 2,
+    ///   class weights `[1, 1, lane_no_object]` (class 0 is never a target, as there);
     /// - `lane_control`: `sum |P - P_gt|` over the matched lanes' `2 R` coordinates, divided
     ///   by the batch's GT lane count (at least 1);
     /// - `association`: BCE with logits and `pos_weight` over every ordered pair `(i, j)` of
@@ -500,11 +502,19 @@ impl SetCriterion {
         let [b, n, r, _] = lanes.control.dims();
         let device = lanes.control.device();
         let matched = Matched::new(matches, n, |m| &m.lanes);
-        let y = matched.class_targets(b * n, 0, |_, _| 1);
+        // Two logits: "no lane" 0, "lane" 1; three (the reference code's DETR layout for one
+        // class): an unused class 0, "lane" 1, "no object" 2.
+        let k = lanes.logits.dims()[2];
+        let (no_lane, class_weights) = if k == 3 {
+            (2, vec![1.0, 1.0, self.weights.lane_no_object])
+        } else {
+            (0, vec![self.weights.lane_no_object, 1.0])
+        };
+        let y = matched.class_targets(b * n, no_lane, |_, _| 1);
         let class = weighted_cross_entropy(
-            lanes.logits.clone().reshape([b * n, 2]),
+            lanes.logits.clone().reshape([b * n, k]),
             &y,
-            &[self.weights.lane_no_object, 1.0],
+            &class_weights,
             norms.lane_class,
         );
         if matched.len() == 0 {

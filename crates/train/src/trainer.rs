@@ -56,6 +56,14 @@ pub enum TrainError {
     /// The pretrained weights do not load.
     #[error(transparent)]
     Pretrained(#[from] model::pretrained::PretrainedError),
+    /// The checkpoint of `init` does not load, or is not the config's network.
+    #[error("init checkpoint {}: {message}", path.display())]
+    Init {
+        /// The checkpoint directory.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// A sample cannot be loaded.
     #[error(transparent)]
     Loader(#[from] LoaderError),
@@ -372,7 +380,24 @@ pub fn train(
         (model, state)
     } else {
         ad.seed(cfg.seed);
-        let mut model = cfg.model.init(&ad);
+        let mut model = match &cfg.init {
+            Some(dir) => {
+                let (model, config) =
+                    model::checkpoint::load(dir, &ad).map_err(|e| TrainError::Init {
+                        path: dir.clone(),
+                        message: e.to_string(),
+                    })?;
+                let json = burn::config::config_to_json;
+                if json(&config) != json(&cfg.model) {
+                    return Err(TrainError::Init {
+                        path: dir.clone(),
+                        message: "its network (config.json) is not the config's [model]: leave [model] out to train the checkpoint's own".into(),
+                    });
+                }
+                model
+            }
+            None => cfg.model.init(&ad),
+        };
         if let Some(p) = &cfg.pretrained {
             if !p.is_file() {
                 return Err(TrainError::MissingWeights { path: p.clone() });

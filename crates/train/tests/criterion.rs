@@ -13,8 +13,8 @@ use train::{
 /// One decoder layer's outputs as host values.
 #[derive(Clone, Debug)]
 struct Layer {
-    /// `[B][N][2]`.
-    lane_logits: Vec<Vec<[f32; 2]>>,
+    /// `[B][N][2 or 3]`.
+    lane_logits: Vec<Vec<Vec<f32>>>,
     /// `[B][N][R]`.
     control: Vec<Vec<Vec<[f32; 2]>>>,
     /// `[B][N][N]`.
@@ -57,7 +57,7 @@ impl Layer {
                         .flatten()
                         .copied()
                         .collect(),
-                    vec![b, n, 2],
+                    vec![b, n, self.lane_logits[0][0].len()],
                 ),
                 device,
             )
@@ -171,10 +171,17 @@ fn scalar_terms(
     let mut v = LossValues::default();
     // Lane existence.
     let (mut num, mut den) = (0.0, 0.0);
+    // Two logits: "no lane" 0, "lane" 1; three: "lane" 1, "no object" 2.
+    let no_lane = if layer.lane_logits[0][0].len() == 3 {
+        2
+    } else {
+        0
+    };
     for s in 0..b {
         for q in 0..n {
-            let y = usize::from(matches[s].lanes.iter().any(|p| p.0 == q));
-            let wy = if y == 1 { 1.0 } else { w.lane_no_object };
+            let matched = matches[s].lanes.iter().any(|p| p.0 == q);
+            let y = if matched { 1 } else { no_lane };
+            let wy = if matched { 1.0 } else { w.lane_no_object };
             num -= wy * log_softmax(&layer.lane_logits[s][q])[y];
             den += wy;
         }
@@ -263,10 +270,13 @@ fn case() -> (Layer, Vec<SampleTargets>) {
     ];
     let jitter = |l: Vec<[f32; 2]>, d: f32| l.into_iter().map(|[u, v]| [u + d, v - d]).collect();
     let layer = Layer {
-        lane_logits: vec![
-            vec![[0.1, 1.2], [0.5, -0.3], [-0.2, 0.8], [1.0, 0.0]],
-            vec![[0.3, 0.3], [-1.0, 0.5], [0.2, 0.1], [0.0, -0.4]],
-        ],
+        lane_logits: [
+            [[0.1, 1.2], [0.5, -0.3], [-0.2, 0.8], [1.0, 0.0]],
+            [[0.3, 0.3], [-1.0, 0.5], [0.2, 0.1], [0.0, -0.4]],
+        ]
+        .iter()
+        .map(|s| s.iter().map(|l| l.to_vec()).collect())
+        .collect(),
         control: vec![
             vec![
                 jitter(lane(0.5), 0.03),
@@ -363,6 +373,33 @@ fn every_term_matches_a_scalar_computation() {
         "{}",
         got.object_center
     );
+}
+
+/// The reference code's three lane logits (an unused class 0, "lane" 1, "no object" 2):
+/// unmatched queries are pushed to class 2, and class 0 only ever loses probability.
+#[test]
+fn three_lane_logits_train_as_the_reference_code() {
+    let device = Device::flex().autodiff();
+    let (mut layer, targets) = case();
+    for (s, sample) in layer.lane_logits.iter_mut().enumerate() {
+        for (q, l) in sample.iter_mut().enumerate() {
+            // [unused, lane, no object]: the old "no lane" logit moves to the last place.
+            *l = vec![0.3 - 0.1 * (s + q) as f32, l[1], l[0]];
+        }
+    }
+    let t = layer.tensors(&device);
+    let crit = criterion(LossWeights::new(), false);
+    let (terms, matches) = crit.forward(&output(&t, &[]), &targets);
+    let got = terms.values();
+    let want = scalar_terms(&layer, &targets, &matches, &crit.weights);
+    assert_close(&got, &want, 1e-5);
+    // Raising class 0 everywhere can only raise the loss: it is nobody's target.
+    let mut higher = layer.clone();
+    for l in higher.lane_logits.iter_mut().flatten() {
+        l[0] += 1.0;
+    }
+    let (more, _) = crit.forward(&output(&higher.tensors(&device), &[]), &targets);
+    assert!(more.values().lane_class > got.lane_class + 1e-3);
 }
 
 #[test]

@@ -408,3 +408,62 @@ fn two_workers_train_their_batch_norms_and_resume() {
             .expect("json");
     assert_eq!(saved["workers"], 2);
 }
+
+/// `init`: a run starts from a checkpoint's network and weights, here one with the
+/// reference code's lane layout (three lane logits, the endpoint head) as `bevgraph import
+/// stsu` writes it. With both learning rates 0 every parameter stays the checkpoint's
+/// (the batch norms' running statistics move: they are not parameters), the losses are
+/// finite, and a config whose [model] is another network is refused.
+#[test]
+fn init_starts_from_a_checkpoint_with_the_reference_lane_layout() {
+    let _serial = serial();
+    let data = dataset(8);
+    let tmp = tempfile::tempdir().expect("tmp");
+    let ck = tmp.path().join("ck");
+    let mut net_cfg = tiny_config().model;
+    net_cfg.lane_head.num_logits = 3;
+    net_cfg.lane_head.endpoints = true;
+    let device = Device::flex();
+    device.seed(11);
+    model::checkpoint::save(&ck, &net_cfg.init(&device), &net_cfg).expect("save");
+
+    // What `init = DIR` resolves to (the parsing: config.rs's tests).
+    let mut cfg = tiny_config();
+    cfg.init = Some(ck.clone());
+    cfg.pretrained = None;
+    cfg.model = model::checkpoint::read_config(&ck.join("config.json")).expect("config");
+    cfg.optimizer.lr = 0.0;
+    cfg.optimizer.backbone_lr = 0.0;
+
+    let run = tmp.path().join("run");
+    let summary = train(&cfg, &data.dir, &opts(&run, false), &mut Silent).expect("trains");
+    assert!(summary.last_loss.is_some_and(|l| l.total.is_finite()));
+    let params = |dir: &Path| -> Vec<(String, Vec<f32>)> {
+        named_weights(dir)
+            .into_iter()
+            .filter(|(name, _)| !name.contains("running_"))
+            .collect()
+    };
+    let (before, after) = (params(&ck), params(&run.join("last")));
+    assert_eq!(before.len(), after.len());
+    assert!(
+        before.iter().any(|(n, _)| n.contains("endpoint")),
+        "the endpoint head is there"
+    );
+    for ((name, a), (_, b)) in before.iter().zip(&after) {
+        assert_eq!(a, b, "{name} moved with learning rate 0");
+    }
+
+    // [model] of another network beside init.
+    let mut other = cfg.clone();
+    other.model.lane_head.num_logits = 2;
+    let err = train(
+        &other,
+        &data.dir,
+        &opts(&tmp.path().join("other"), false),
+        &mut Silent,
+    )
+    .expect_err("another network");
+    assert!(matches!(err, TrainError::Init { .. }), "{err}");
+    assert!(err.to_string().contains("leave [model] out"), "{err}");
+}
