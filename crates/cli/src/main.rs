@@ -11,6 +11,7 @@ mod bench_train;
 mod demo_cmd;
 mod eval_cmd;
 mod export_cmd;
+mod export_map_cmd;
 mod import_cmd;
 mod predict_cmd;
 mod predict_engine;
@@ -48,6 +49,10 @@ enum Command {
     /// Export a checkpoint as an ONNX model (for ONNX Runtime: `predict --engine ort`).
     #[command(after_help = export_cmd::EXAMPLES)]
     Export(export_cmd::ExportArgs),
+    /// Write scenes as map files for planners and map tools: Lanelet2 (OSM XML) or
+    /// GeoJSON, one per scene.
+    #[command(after_help = export_map_cmd::EXAMPLES)]
+    ExportMap(export_map_cmd::ExportMapArgs),
     /// Import a model of another code base (`import stsu`: the STSU reference code's
     /// checkpoints, e.g. its published transformer.pth).
     #[command(subcommand, after_help = import_cmd::EXAMPLES)]
@@ -87,6 +92,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => demo_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Export(args) => export_cmd::run(&args),
+        Command::ExportMap(args) => export_map_cmd::run(&args),
         Command::Import(cmd) => import_cmd::run(&cmd),
         Command::Predict(args) => predict_cmd::run(&args),
         Command::Prepare(cmd) => prepare_cmd::run(&cmd),

@@ -7,6 +7,7 @@ mod demo_cli;
 mod determinism;
 mod eval_cli;
 mod export_cli;
+mod export_map_cli;
 mod kill;
 mod limits;
 mod malformed;

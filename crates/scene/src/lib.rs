@@ -76,7 +76,7 @@ mod write;
 pub use de::MAX_LANES;
 pub use error::{Location, SceneError, Violation};
 pub use jsonpath::{json_error_path, json_path_at, json_path_at_str};
-pub use merge::merge_junctions;
+pub use merge::{junctions, merge_junctions};
 pub use read::{
     ReadOptions, ReadOutcome, STREAM_BATCH_BYTES, SceneBatches, SceneKind, Source, parse_scene,
     read_scenes, read_scenes_from_str, stream_scenes,

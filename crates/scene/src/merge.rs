@@ -37,21 +37,10 @@ impl UnionFind {
     }
 }
 
-/// Merges the lane graph's junctions for display: returns the lanes with their end
-/// points moved onto junction centres, in the same order, with the same scores.
-///
-/// The edges are the ordered pairs `(i, j)`, `i != j`, whose
-/// [`LaneGraph::association_or_edges`] entry is above `threshold` (the paper uses 0.5).
-/// An edge joins the end point of lane `i` and the start point of lane `j` into one
-/// junction; junctions are the connected components of these end and start points, so
-/// a split (one lane into two), a merge (two into one) and any mix of them form one
-/// junction each. Every start or end point in a junction is replaced by the mean of the
-/// junction's points (each lane end counted once); interior control points do not move,
-/// and end points in no junction stay where they are.
-///
-/// This is for pictures only: the metrics use the unmerged curves. Lanes with fewer than
-/// two control points take no part and are returned unchanged.
-pub fn merge_junctions(graph: &LaneGraph, threshold: f64) -> Vec<Centerline> {
+/// The junctions of the lane graph (see [`merge_junctions`] for which ends join): entry
+/// `2 i` is the junction of the start of lane `i`, entry `2 i + 1` that of its end, `None`
+/// for an end in no junction. Junctions are numbered `0..` in the order of their first end.
+pub fn junctions(graph: &LaneGraph, threshold: f64) -> Vec<Option<usize>> {
     let n = graph.len();
     let assoc = graph.association_or_edges();
     // Node 2i is the start of lane i, node 2i + 1 its end.
@@ -70,40 +59,66 @@ pub fn merge_junctions(graph: &LaneGraph, threshold: f64) -> Vec<Centerline> {
             }
         }
     }
-    let point = |node: usize| {
-        let pts = &graph.lanes[node / 2].points;
-        if node.is_multiple_of(2) {
-            pts[0]
-        } else {
-            pts[pts.len() - 1]
-        }
-    };
-    let mut sum = vec![[0.0f64; 2]; 2 * n];
-    let mut count = vec![0usize; 2 * n];
+    let mut id = vec![None; 2 * n];
+    let mut out = vec![None; 2 * n];
+    let mut count = 0;
     for node in 0..2 * n {
         if joined[node] {
             let r = uf.find(node);
-            let p = point(node);
-            sum[r][0] += p[0];
-            sum[r][1] += p[1];
-            count[r] += 1;
+            let j = *id[r].get_or_insert_with(|| {
+                count += 1;
+                count - 1
+            });
+            out[node] = Some(j);
         }
     }
-    let mut out = graph.lanes.clone();
-    for node in 0..2 * n {
-        if !joined[node] {
-            continue;
-        }
-        let r = uf.find(node);
-        let c = count[r] as f64;
-        let mean = [sum[r][0] / c, sum[r][1] / c];
-        let pts = &mut out[node / 2].points;
+    out
+}
+
+/// Merges the lane graph's junctions for display: returns the lanes with their end
+/// points moved onto junction centres, in the same order, with the same scores.
+///
+/// The edges are the ordered pairs `(i, j)`, `i != j`, whose
+/// [`LaneGraph::association_or_edges`] entry is above `threshold` (the paper uses 0.5).
+/// An edge joins the end point of lane `i` and the start point of lane `j` into one
+/// junction; junctions are the connected components of these end and start points
+/// ([`junctions`]), so a split (one lane into two), a merge (two into one) and any mix of
+/// them form one junction each. Every start or end point in a junction is replaced by the
+/// mean of the junction's points (each lane end counted once); interior control points do
+/// not move, and end points in no junction stay where they are.
+///
+/// This is for pictures only: the metrics use the unmerged curves. Lanes with fewer than
+/// two control points take no part and are returned unchanged.
+pub fn merge_junctions(graph: &LaneGraph, threshold: f64) -> Vec<Centerline> {
+    let ids = junctions(graph, threshold);
+    let end = |node: usize| {
+        let pts = &graph.lanes[node / 2].points;
         let k = if node.is_multiple_of(2) {
             0
         } else {
             pts.len() - 1
         };
-        pts[k] = mean;
+        (node / 2, k)
+    };
+    let count = ids.iter().flatten().max().map_or(0, |&m| m + 1);
+    let mut sum = vec![[0.0f64; 2]; count];
+    let mut members = vec![0usize; count];
+    for (node, j) in ids.iter().enumerate() {
+        if let Some(j) = *j {
+            let (lane, k) = end(node);
+            let p = graph.lanes[lane].points[k];
+            sum[j][0] += p[0];
+            sum[j][1] += p[1];
+            members[j] += 1;
+        }
+    }
+    let mut out = graph.lanes.clone();
+    for (node, j) in ids.iter().enumerate() {
+        if let Some(j) = *j {
+            let c = members[j] as f64;
+            let (lane, k) = end(node);
+            out[lane].points[k] = [sum[j][0] / c, sum[j][1] / c];
+        }
     }
     out
 }

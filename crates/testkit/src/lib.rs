@@ -59,17 +59,20 @@ pub enum Tool {
     Chromium,
     /// torchvision's ImageNet checkpoints (`scripts/fetch-weights.sh`).
     Weights,
+    /// Python's `lanelet2` (PyPI; `BEVGRAPH_LANELET2_PYTHON`).
+    Lanelet2,
 }
 
 impl Tool {
     /// Every tool, in a fixed order.
-    pub const ALL: [Tool; 6] = [
+    pub const ALL: [Tool; 7] = [
         Tool::Torch,
         Tool::Ort,
         Tool::OrtPython,
         Tool::Devkit,
         Tool::Chromium,
         Tool::Weights,
+        Tool::Lanelet2,
     ];
 
     /// The environment variable whose value `1` makes a missing tool a failure.
@@ -81,6 +84,7 @@ impl Tool {
             Tool::Devkit => "BEVGRAPH_REQUIRE_DEVKIT",
             Tool::Chromium => "BEVGRAPH_REQUIRE_CHROMIUM",
             Tool::Weights => "BEVGRAPH_REQUIRE_WEIGHTS",
+            Tool::Lanelet2 => "BEVGRAPH_REQUIRE_LANELET2",
         }
     }
 
@@ -101,6 +105,10 @@ impl Tool {
             )),
             Tool::OrtPython => Some(("BEVGRAPH_ORT_PYTHON", "a Python with onnxruntime and numpy")),
             Tool::Devkit => Some(("BEVGRAPH_PYTHON", "a Python with nuscenes-devkit 1.2.0")),
+            Tool::Lanelet2 => Some((
+                "BEVGRAPH_LANELET2_PYTHON",
+                "a Python with lanelet2 1.2.3: .ci/run installs one into .cache/venv-lanelet2",
+            )),
             Tool::Ort | Tool::Chromium | Tool::Weights => None,
         }
     }

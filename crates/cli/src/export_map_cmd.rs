@@ -1,0 +1,207 @@
+//! `bevgraph export-map`: scenes (predictions or ground truth) as map files for planners and
+//! map tools: Lanelet2 OSM XML or GeoJSON, one file per scene (crate `maps`).
+
+use std::collections::HashSet;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use data::dataset::Dataset;
+use maps::MapOptions;
+use scene::{ClassList, ReadOptions, Scene};
+
+use crate::viz_cmd::file_stem;
+
+pub const EXAMPLES: &str = "\
+Examples:
+  bevgraph export-map --scenes pred.jsonl --format lanelet2 --out maps/
+  bevgraph export-map --scenes data/synth-val --split val --format geojson --out maps-gt/
+  bevgraph export-map --scenes pred.jsonl --token synth-00000007-000012 --format lanelet2 \\
+      --origin 48.137,11.575 --lane-width 3.2 --out maps/
+
+Each scene becomes OUT/<token>.osm (Lanelet2) or OUT/<token>.geojson. The map is in the
+camera's bird's-eye-view frame: BEV x is the map's local x (east), BEV z its local y
+(north), metres, placed on the globe by the local tangent plane at --origin (latitude and
+longitude; load a Lanelet2 file with lanelet2.io.load(path,
+lanelet2.projection.LocalCartesianProjector(lanelet2.io.Origin(lat, lon))) at the same
+origin). Predicted lanes and objects scoring at most --min-score are left out; lanes joined
+by a successor edge meet in one point (the junction merged as in the pictures), and in
+Lanelet2 they share their boundary nodes there, so its routing graph has the edge.
+Lanelet2 files hold the lanes (one lanelet per centerline, boundaries half a lane width
+either side); GeoJSON files the lanes (LineStrings: id, score, successors) and the objects
+(Polygons: class, score, heading in degrees from east). A scene without lanes gives an
+empty map (a note says how many).";
+
+/// The map formats.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MapFormat {
+    /// Lanelet2 (OSM XML): lanes as lanelets, successors through shared boundary nodes.
+    Lanelet2,
+    /// GeoJSON (RFC 7946): lanes as LineStrings, objects as Polygons.
+    Geojson,
+}
+
+/// Arguments of `bevgraph export-map`.
+#[derive(Debug, Args)]
+pub struct ExportMapArgs {
+    /// The scenes: a scene file (JSON Lines or JSON; predictions or ground truth) or a
+    /// dataset directory (its ground truth; see --split).
+    #[arg(long, value_name = "FILE|DIR")]
+    pub scenes: PathBuf,
+    /// With a dataset directory: the split to export (train, val or all).
+    #[arg(long, default_value = "all", value_parser = ["train", "val", "all"])]
+    pub split: String,
+    /// Export only the scenes with these tokens (repeat the option for more).
+    #[arg(long, value_name = "TOKEN")]
+    pub token: Vec<String>,
+    /// The file format.
+    #[arg(long, value_enum)]
+    pub format: MapFormat,
+    /// Output directory (created if missing); existing files of the same names are
+    /// replaced.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Lane width in metres (the Lanelet2 boundaries are half of it either side).
+    #[arg(long, default_value_t = 3.5, value_name = "METRES")]
+    pub lane_width: f64,
+    /// The latitude and longitude (degrees) of the map's local origin (the camera).
+    #[arg(long, value_name = "LAT,LON", value_parser = parse_origin, default_value = "0,0")]
+    pub origin: [f64; 2],
+    /// Leave out predicted lanes and objects scoring at most this (0.3: the evaluation's
+    /// lane threshold).
+    #[arg(long, default_value_t = 0.3, value_name = "SCORE")]
+    pub min_score: f64,
+}
+
+fn parse_origin(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [lat, lon] = parts[..] else {
+        return Err(format!("expected LAT,LON in degrees, got {s:?}"));
+    };
+    let num = |v: &str, what: &str, limit: f64| {
+        v.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && x.abs() <= limit)
+            .ok_or_else(|| {
+                format!("{what} {v:?} is not a number of degrees in [-{limit}, {limit}]")
+            })
+    };
+    Ok([num(lat, "latitude", 90.0)?, num(lon, "longitude", 180.0)?])
+}
+
+/// The scenes of a scene file or of a dataset's split.
+fn read(a: &ExportMapArgs) -> Result<Vec<Scene>> {
+    if a.scenes.is_dir() {
+        let ds = Dataset::open(&a.scenes)
+            .with_context(|| format!("opening the dataset {}", a.scenes.display()))?;
+        return Ok(ds
+            .samples
+            .iter()
+            .filter(|r| a.split == "all" || r.split.name() == a.split)
+            .map(|r| r.scene.clone())
+            .collect());
+    }
+    // The reference code's eight nuScenes classes include the paper's six.
+    let read = scene::read_scenes(
+        &a.scenes,
+        &ReadOptions::prediction(&ClassList::nuscenes_reference()),
+    )
+    .with_context(|| format!("reading the scenes {}", a.scenes.display()))?;
+    for w in &read.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(read.scenes)
+}
+
+pub fn run(a: &ExportMapArgs) -> Result<()> {
+    if !(a.lane_width.is_finite() && a.lane_width > 0.0) {
+        bail!(
+            "--lane-width must be a positive number of metres, got {}",
+            a.lane_width
+        );
+    }
+    let mut scenes = read(a)?;
+    if !a.token.is_empty() {
+        let wanted: HashSet<&str> = a.token.iter().map(String::as_str).collect();
+        let found: HashSet<&str> = scenes.iter().map(|s| s.token.as_str()).collect();
+        if let Some(missing) = a.token.iter().find(|t| !found.contains(t.as_str())) {
+            bail!("{}: no scene has the token {missing:?}", a.scenes.display());
+        }
+        scenes.retain(|s| wanted.contains(s.token.as_str()));
+    }
+    let opts = MapOptions {
+        lane_width: a.lane_width,
+        origin: a.origin,
+        min_score: a.min_score,
+        ..MapOptions::default()
+    };
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create the output directory", a.out.display()))?;
+    let ext = match a.format {
+        MapFormat::Lanelet2 => "osm",
+        MapFormat::Geojson => "geojson",
+    };
+    let mut names = HashSet::new();
+    let mut empty = 0usize;
+    for (k, s) in scenes.iter().enumerate() {
+        let mut name = file_stem(&s.token);
+        if !names.insert(name.clone()) {
+            name = format!("{name}-{k}");
+            names.insert(name.clone());
+        }
+        if maps::LaneMap::new(s, &opts).lanes.is_empty() {
+            empty += 1;
+        }
+        let text = match a.format {
+            MapFormat::Lanelet2 => maps::lanelet2::to_osm(s, &opts),
+            MapFormat::Geojson => {
+                let mut t = serde_json::to_string_pretty(&maps::geojson::to_geojson(s, &opts))?;
+                t.push('\n');
+                t
+            }
+        };
+        let path = a.out.join(format!("{name}.{ext}"));
+        scene::write_bytes_atomic(&path, text.as_bytes())
+            .with_context(|| format!("{}: cannot write the map", path.display()))?;
+    }
+    crate::outln!(
+        "wrote {} {} map{} to {}",
+        scenes.len(),
+        ext,
+        if scenes.len() == 1 { "" } else { "s" },
+        a.out.display()
+    );
+    if empty > 0 {
+        eprintln!(
+            "note: {empty} of {} scenes have no lane above --min-score {}: their maps have no lanes",
+            scenes.len(),
+            a.min_score
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_origin;
+
+    #[test]
+    fn origins_parse_or_say_why_not() {
+        assert_eq!(parse_origin("48.137, 11.575"), Ok([48.137, 11.575]));
+        assert!(
+            parse_origin("48.1")
+                .expect_err("refused")
+                .contains("LAT,LON")
+        );
+        assert!(
+            parse_origin("91,0")
+                .expect_err("refused")
+                .contains("latitude")
+        );
+        assert!(
+            parse_origin("0,x")
+                .expect_err("refused")
+                .contains("longitude")
+        );
+    }
+}

@@ -1,0 +1,155 @@
+//! `bevgraph export-map` end to end: a predicted lane graph with a fork and a merge, and a
+//! synthetic dataset's ground truth, written as Lanelet2 and GeoJSON; the Lanelet2 file read
+//! back by the `lanelet2` package itself (`scripts/lanelet2_check.py`): no loader error, every
+//! successor edge in its routing graph, every lanelet's centerline within 0.1 m of ours;
+//! bad input named.
+
+use std::path::Path;
+
+use crate::common::{bevgraph, ok, s};
+use serde_json::Value;
+
+/// Lane 0 forks into 1 and 2; lane 3 merges into 1 (so 3 and 0 end in one junction); lane
+/// 4 scores below the threshold; a car.
+const SCENE: &str = r#"{"token": "fork/merge", "lanes": [{"points": [[0.0, 2.0], [0.0, 11.0], [0.0, 20.0]], "score": 0.9}, {"points": [[0.1, 20.2], [0.1, 30.0], [0.2, 40.0]], "score": 0.8}, {"points": [[-0.1, 20.1], [2.0, 26.0], [10.0, 28.0]], "score": 0.7}, {"points": [[-3.0, 4.0], [-2.0, 12.0], [-0.5, 19.5]], "score": 0.6}, {"points": [[6.0, 2.0], [6.0, 9.0], [6.0, 16.0]], "score": 0.2}], "edges": [[0, 1], [0, 2], [3, 1], [4, 1]], "objects": [{"class": "car", "center": [3.5, 12.0], "length": 4.5, "width": 1.9, "yaw": 1.4, "score": 0.6}]}"#;
+
+const ORIGIN: [&str; 2] = ["48.137", "11.575"];
+
+fn export(scenes: &Path, format: &str, out: &Path, extra: &[&str]) -> std::process::Output {
+    let origin = format!("{},{}", ORIGIN[0], ORIGIN[1]);
+    let mut args = vec![
+        "export-map",
+        "--scenes",
+        s(scenes),
+        "--format",
+        format,
+        "--out",
+        s(out),
+        "--origin",
+        &origin,
+    ];
+    args.extend_from_slice(extra);
+    bevgraph(&args)
+}
+
+#[test]
+fn lanelet2_and_geojson_of_a_predicted_graph() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scenes = tmp.path().join("pred.jsonl");
+    std::fs::write(&scenes, format!("{SCENE}\n")).expect("write");
+    let out = tmp.path().join("maps");
+    let text =
+        String::from_utf8_lossy(&ok(export(&scenes, "lanelet2", &out, &[])).stdout).into_owned();
+    assert!(text.contains("wrote 1 osm map"), "{text}");
+    ok(export(&scenes, "geojson", &out, &[]));
+    // The token's slash is not a directory.
+    let (osm, geojson) = (out.join("fork_merge.osm"), out.join("fork_merge.geojson"));
+    let g: Value = serde_json::from_str(&std::fs::read_to_string(&geojson).expect("geojson"))
+        .expect("valid JSON");
+    let features = g["features"].as_array().expect("features");
+    let lanes: Vec<&Value> = features
+        .iter()
+        .filter(|f| f["properties"]["kind"] == "lane")
+        .collect();
+    assert_eq!(lanes.len(), 4, "lane 4 scores 0.2");
+    assert_eq!(
+        lanes[0]["properties"]["successors"],
+        serde_json::json!([1, 2])
+    );
+    assert_eq!(lanes[3]["properties"]["successors"], serde_json::json!([1]));
+    assert_eq!(features.len(), 5);
+
+    let Some(python) = testkit::python(
+        "export_map_cli::lanelet2_and_geojson_of_a_predicted_graph",
+        testkit::Tool::Lanelet2,
+    ) else {
+        return;
+    };
+    let script = testkit::repo_root().join("scripts/lanelet2_check.py");
+    let run = std::process::Command::new(&python)
+        .args([s(&script), s(&osm), s(&geojson), ORIGIN[0], ORIGIN[1]])
+        .output()
+        .expect("run python");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let r: Value = serde_json::from_slice(&run.stdout).expect("the check's JSON");
+    assert_eq!(r["errors"], serde_json::json!([]), "{r}");
+    assert_eq!(r["lanelets"], serde_json::json!([0, 1, 2, 3]), "{r}");
+    assert_eq!(r["edges_missing"], serde_json::json!([]), "{r}");
+    assert_eq!(
+        r["edges_found"],
+        serde_json::json!([[0, 1], [0, 2], [3, 1]]),
+        "{r}"
+    );
+    // One junction joins every lane that ends there to every lane that starts there: 3
+    // also reaches 2 (the pictures merge it the same way).
+    assert_eq!(r["extra_routing_edges"], serde_json::json!([[3, 2]]), "{r}");
+    assert_eq!(r["routing_graph_messages"], serde_json::json!([]), "{r}");
+    assert_eq!(r["can_pass"], true, "{r}");
+    for (lane, d) in r["centerline_deviation_m"].as_object().expect("deviations") {
+        assert!(d.as_f64().is_some_and(|d| d < 0.1), "lane {lane}: {d} m");
+    }
+}
+
+#[test]
+fn a_datasets_ground_truth_and_bad_input() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let data = tmp.path().join("data");
+    ok(bevgraph(&[
+        "synth",
+        "--out",
+        s(&data),
+        "--samples",
+        "3",
+        "--seed",
+        "5",
+        "--size",
+        "200x112",
+        "--split",
+        "val=0.34",
+        "--threads",
+        "1",
+    ]));
+    let out = tmp.path().join("gt");
+    let text =
+        String::from_utf8_lossy(&ok(export(&data, "geojson", &out, &["--split", "val"])).stdout)
+            .into_owned();
+    assert!(text.contains("wrote 1 geojson map"), "{text}");
+    let files: Vec<_> = std::fs::read_dir(&out).expect("out").collect();
+    assert_eq!(files.len(), 1);
+
+    let bad = |extra: &[&str], want: &str| {
+        let o = export(&data, "lanelet2", &tmp.path().join("bad"), extra);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(err.contains(want), "{want:?} not in {err}");
+    };
+    bad(&["--token", "nope"], "no scene has the token \"nope\"");
+    bad(&["--lane-width", "0"], "--lane-width must be a positive");
+    let o = bevgraph(&[
+        "export-map",
+        "--scenes",
+        s(&data),
+        "--format",
+        "geojson",
+        "--out",
+        s(&out),
+        "--origin",
+        "91,0",
+    ]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("latitude"));
+    // A scene without lanes: an empty map, said so.
+    let empty = tmp.path().join("empty.jsonl");
+    std::fs::write(
+        &empty,
+        "{\"token\": \"e\", \"lanes\": [], \"edges\": [], \"objects\": []}\n",
+    )
+    .expect("write");
+    let o = ok(export(&empty, "lanelet2", &out, &[]));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("1 of 1 scenes have no lane"));
+    let xml = std::fs::read_to_string(out.join("e.osm")).expect("e.osm");
+    assert!(xml.contains("<osm") && !xml.contains("<relation"), "{xml}");
+}
