@@ -34,6 +34,13 @@ fn stdout(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// `bevgraph train --resume` of the run in `run`, followed by `extra`; must succeed.
+fn resume(data: &Path, run: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["train", "--data", s(data), "--out", s(run), "--resume"];
+    args.extend_from_slice(extra);
+    ok(bevgraph(&args))
+}
+
 fn stderr(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
@@ -63,15 +70,7 @@ fn trains_predicts_and_resumes() {
         text.contains("stopped at step 4 (--stop-at): continue with --resume"),
         "{text}"
     );
-    let out = ok(bevgraph(&[
-        "train",
-        "--data",
-        s(&data),
-        "--out",
-        s(&run),
-        "--resume",
-    ]));
-    let text = stdout(&out);
+    let text = stdout(&resume(&data, &run, &[]));
     assert!(text.contains("resuming at step 4 of 6"), "{text}");
     assert!(text.contains("trained steps 4..6"), "{text}");
     assert!(!text.contains("stopped at"), "{text}");
@@ -111,17 +110,7 @@ fn trains_predicts_and_resumes() {
     );
 
     // Resume to 8 steps: starts at step 6.
-    let out = ok(bevgraph(&[
-        "train",
-        "--data",
-        s(&data),
-        "--out",
-        s(&run),
-        "--resume",
-        "--steps",
-        "8",
-    ]));
-    let text = stdout(&out);
+    let text = stdout(&resume(&data, &run, &["--steps", "8"]));
     assert!(text.contains("resuming at step 6 of 8"), "{text}");
     assert!(text.contains("trained steps 6..8"), "{text}");
 
