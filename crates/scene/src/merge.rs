@@ -1,4 +1,5 @@
-//! Junction merging for display (the paper's supplementary material, docs/protocol.md §2).
+//! Junction merging for display and map export (the paper's supplementary material,
+//! docs/protocol.md §2).
 
 use crate::types::{Centerline, LaneGraph};
 
@@ -87,7 +88,8 @@ pub fn junctions(graph: &LaneGraph, threshold: f64) -> Vec<Option<usize>> {
 /// mean of the junction's points (each lane end counted once); interior control points do
 /// not move, and end points in no junction stay where they are.
 ///
-/// This is for pictures only: the metrics use the unmerged curves. Lanes with fewer than
+/// This is for pictures and exported maps (crate `maps`): the metrics use the unmerged
+/// curves. Lanes with fewer than
 /// two control points take no part and are returned unchanged.
 pub fn merge_junctions(graph: &LaneGraph, threshold: f64) -> Vec<Centerline> {
     let ids = junctions(graph, threshold);
