@@ -14,6 +14,7 @@ mod malformed;
 // The real nuScenes frame as a data root: the data crate's test helper, shared as a file.
 #[path = "../../data/tests/nuscenes_common/mod.rs"]
 mod nuscenes_common;
+mod pinned_bytes;
 mod predict_cli;
 mod prepare_cli;
 mod real_frame;
