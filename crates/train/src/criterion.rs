@@ -31,6 +31,11 @@ pub struct LossWeights {
     /// Object class cross-entropy.
     #[config(default = 1.0)]
     pub object_class: f64,
+    /// End-point L1 of the reference code's endpoint head (`endpoints_loss_coef`, 1 there):
+    /// only a network with that head (`lane_head.endpoints`, the imported `stsu-reference`
+    /// models) has the term; for the others it is 0.
+    #[config(default = 1.0)]
+    pub lane_endpoints: f64,
     /// Box-centre L1 (docs/model.md §2's matching weight).
     #[config(default = 2.0)]
     pub object_center: f64,
@@ -75,7 +80,7 @@ pub struct SetCriterion {
 /// The loss terms of one forward, each a scalar tensor `[1]` on the outputs' (autodiff)
 /// device.
 ///
-/// The seven named terms are the LAST decoder layer's, unweighted (what to plot);
+/// The eight named terms are the LAST decoder layer's, unweighted (what to plot);
 /// `aux_total` is the weighted sum of every auxiliary layer's terms (0 without aux), and
 /// `total = sum_k weight_k * term_k + aux_total` is what to call `backward` on.
 #[derive(Clone, Debug)]
@@ -86,6 +91,10 @@ pub struct LossTerms {
     pub lane_control: Tensor<1>,
     /// Association BCE (with `pos_weight`), the mean over the matched pairs.
     pub association: Tensor<1>,
+    /// End-point L1 of the matched lanes: `sum |E - E_gt|` over their 4 coordinates (the
+    /// GT's first and last control points), over 4 times the batch's GT lanes (the
+    /// reference code's mean); 0 without an endpoint head.
+    pub lane_endpoints: Tensor<1>,
     /// Object class cross-entropy, the weighted mean over all queries of the batch.
     pub object_class: Tensor<1>,
     /// Box-centre L1 of the matched objects, over the batch's GT objects.
@@ -109,6 +118,9 @@ pub struct LossValues {
     pub lane_control: f64,
     /// See [`LossTerms::association`].
     pub association: f64,
+    /// See [`LossTerms::lane_endpoints`] (absent in logs written before it: 0).
+    #[serde(default)]
+    pub lane_endpoints: f64,
     /// See [`LossTerms::object_class`].
     pub object_class: f64,
     /// See [`LossTerms::object_center`].
@@ -131,6 +143,7 @@ impl LossValues {
             self.lane_class,
             self.lane_control,
             self.association,
+            self.lane_endpoints,
             self.object_class,
             self.object_center,
             self.object_size,
@@ -152,6 +165,7 @@ impl std::ops::Add for LossValues {
             lane_class: self.lane_class + o.lane_class,
             lane_control: self.lane_control + o.lane_control,
             association: self.association + o.association,
+            lane_endpoints: self.lane_endpoints + o.lane_endpoints,
             object_class: self.object_class + o.object_class,
             object_center: self.object_center + o.object_center,
             object_size: self.object_size + o.object_size,
@@ -170,6 +184,7 @@ impl LossTerms {
                 self.lane_class.clone(),
                 self.lane_control.clone(),
                 self.association.clone(),
+                self.lane_endpoints.clone(),
                 self.object_class.clone(),
                 self.object_center.clone(),
                 self.object_size.clone(),
@@ -192,12 +207,13 @@ impl LossTerms {
             lane_class: v[0],
             lane_control: v[1],
             association: v[2],
-            object_class: v[3],
-            object_center: v[4],
-            object_size: v[5],
-            object_angle: v[6],
-            aux_total: v[7],
-            total: v[8],
+            lane_endpoints: v[3],
+            object_class: v[4],
+            object_center: v[5],
+            object_size: v[6],
+            object_angle: v[7],
+            aux_total: v[8],
+            total: v[9],
         }
     }
 }
@@ -207,6 +223,7 @@ struct LayerTerms {
     lane_class: Tensor<1>,
     lane_control: Tensor<1>,
     association: Tensor<1>,
+    lane_endpoints: Tensor<1>,
     object_class: Tensor<1>,
     object_center: Tensor<1>,
     object_size: Tensor<1>,
@@ -341,6 +358,9 @@ impl SetCriterion {
     ///   class weights `[1, 1, lane_no_object]` (class 0 is never a target, as there);
     /// - `lane_control`: `sum |P - P_gt|` over the matched lanes' `2 R` coordinates, divided
     ///   by the batch's GT lane count (at least 1);
+    /// - `lane_endpoints` (a network with the endpoint head only): `sum |E - E_gt|` over the
+    ///   matched lanes' start and end points, the GT's being its first and last control
+    ///   points, divided by 4 times the batch's GT lane count;
     /// - `association`: BCE with logits and `pos_weight` over every ordered pair `(i, j)` of
     ///   each sample's matched queries (the diagonal included, target 0) against the
     ///   incidence of their targets; the mean over all pairs of the batch (0 when none);
@@ -447,6 +467,7 @@ impl SetCriterion {
             lane_class: last.lane_class,
             lane_control: last.lane_control,
             association: last.association,
+            lane_endpoints: last.lane_endpoints,
             object_class: last.object_class,
             object_center: last.object_center,
             object_size: last.object_size,
@@ -462,6 +483,7 @@ impl SetCriterion {
         t.lane_class.clone() * w.lane_class
             + t.lane_control.clone() * w.lane_control
             + t.association.clone() * w.association
+            + t.lane_endpoints.clone() * w.lane_endpoints
             + t.object_class.clone() * w.object_class
             + t.object_center.clone() * w.object_center
             + t.object_size.clone() * w.object_size
@@ -476,7 +498,7 @@ impl SetCriterion {
         norms: &Normalizers,
     ) -> (LayerTerms, Vec<SampleMatch>) {
         let matches = self.matcher.forward(lanes, objects, targets);
-        let (lane_class, lane_control, association) =
+        let (lane_class, lane_control, association, lane_endpoints) =
             self.lane_terms(lanes, targets, &matches, norms);
         let (object_class, object_center, object_size, object_angle) =
             self.object_terms(objects, targets, &matches, norms);
@@ -484,6 +506,7 @@ impl SetCriterion {
             lane_class,
             lane_control,
             association,
+            lane_endpoints,
             object_class,
             object_center,
             object_size,
@@ -498,7 +521,7 @@ impl SetCriterion {
         targets: &[SampleTargets],
         matches: &[SampleMatch],
         norms: &Normalizers,
-    ) -> (Tensor<1>, Tensor<1>, Tensor<1>) {
+    ) -> (Tensor<1>, Tensor<1>, Tensor<1>, Tensor<1>) {
         let [b, n, r, _] = lanes.control.dims();
         let device = lanes.control.device();
         let matched = Matched::new(matches, n, |m| &m.lanes);
@@ -518,7 +541,7 @@ impl SetCriterion {
             norms.lane_class,
         );
         if matched.len() == 0 {
-            return (class, zero(&device), zero(&device));
+            return (class, zero(&device), zero(&device), zero(&device));
         }
         let pred = matched.gather(lanes.control.clone().reshape([b * n, 2 * r]));
         let gt: Vec<f32> = matched
@@ -529,7 +552,23 @@ impl SetCriterion {
         let gt = matrix(gt, matched.len(), 2 * r, &device);
         let control = (pred - gt).abs().sum() / norms.lanes;
         let association = self.association(lanes, targets, matches, norms.pairs);
-        (class, control, association)
+        let endpoints = match &lanes.endpoints {
+            Some(e) => {
+                let pred = matched.gather(e.clone().reshape([b * n, 4]));
+                let gt: Vec<f32> = matched
+                    .pairs
+                    .iter()
+                    .flat_map(|&(s, t)| {
+                        let c = &targets[s].lane_control[t];
+                        [c[0], c[c.len() - 1]].into_iter().flatten()
+                    })
+                    .collect();
+                let gt = matrix(gt, matched.len(), 4, &device);
+                (pred - gt).abs().sum() / (4.0 * norms.lanes)
+            }
+            None => zero(&device),
+        };
+        (class, control, association, endpoints)
     }
 
     /// The association BCE of the matched pairs (see [`Self::forward`]).

@@ -698,6 +698,7 @@ fn guard(step: u64, v: &LossValues) -> Result<(), TrainError> {
         ("lane_class", v.lane_class),
         ("lane_control", v.lane_control),
         ("association", v.association),
+        ("lane_endpoints", v.lane_endpoints),
         ("object_class", v.object_class),
         ("object_center", v.object_center),
         ("object_size", v.object_size),

@@ -402,6 +402,50 @@ fn three_lane_logits_train_as_the_reference_code() {
     assert!(more.values().lane_class > got.lane_class + 1e-3);
 }
 
+/// The endpoint head's L1 (the reference code's `loss_endpoints`): the matched lanes' start
+/// and end points against the GT's first and last control points, over 4 x the GT lanes,
+/// weighted by `lane_endpoints` in the total; 0 without the head.
+#[test]
+fn the_endpoint_head_has_the_reference_codes_l1() {
+    let device = Device::flex().autodiff();
+    let (layer, targets) = case();
+    let t = layer.tensors(&device);
+    let crit = criterion(LossWeights::new(), false);
+    let (plain, _) = crit.forward(&output(&t, &[]), &targets);
+    assert_eq!(plain.values().lane_endpoints, 0.0);
+
+    let (b, n, _, _, _) = layer.dims();
+    let ends: Vec<f32> = (0..b * n * 4)
+        .map(|i| 0.05 + 0.9 * (i as f32 / (b * n * 4) as f32))
+        .collect();
+    let mut out = output(&t, &[]);
+    out.lanes.endpoints = Some(Tensor::from_data(
+        TensorData::new(ends.clone(), [b, n, 2, 2]),
+        &device,
+    ));
+    let (terms, matches) = crit.forward(&out, &targets);
+    let (mut sum, mut lanes) = (0.0, 0);
+    for (s, m) in matches.iter().enumerate() {
+        for &(q, tgt) in &m.lanes {
+            let c = &targets[s].lane_control[tgt];
+            let want = [c[0][0], c[0][1], c[c.len() - 1][0], c[c.len() - 1][1]];
+            for (k, w) in want.iter().enumerate() {
+                sum += f64::from((ends[(s * n + q) * 4 + k] - w).abs());
+            }
+        }
+        lanes += targets[s].num_lanes();
+    }
+    let got = terms.values();
+    let want = sum / (4.0 * lanes as f64);
+    assert!(
+        (got.lane_endpoints - want).abs() < 1e-6,
+        "{} vs {want}",
+        got.lane_endpoints
+    );
+    let weight = LossWeights::new().lane_endpoints;
+    assert!((got.total - plain.values().total - weight * want).abs() < 1e-5);
+}
+
 #[test]
 fn object_class_weights_weight_the_cross_entropy_and_its_denominator() {
     let device = Device::flex().autodiff();
