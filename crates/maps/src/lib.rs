@@ -52,8 +52,9 @@ impl Default for MapOptions {
     }
 }
 
-/// The local tangent plane at an origin: local `(x east, y north)` metres on the ellipsoid's
-/// surface to latitude and longitude (WGS84, degrees).
+/// The local tangent plane at an origin: local `(x east, y north)` metres in that plane to
+/// latitude and longitude (WGS84, degrees; the height above the ellipsoid, 0.2 mm at 50 m,
+/// is dropped).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LocalFrame {
     lat0: f64,
