@@ -1,5 +1,5 @@
 //! `bevgraph export-map`: scenes (predictions or ground truth) as map files for planners and
-//! map tools: Lanelet2 OSM XML or GeoJSON, one file per scene (crate `maps`).
+//! map tools: Lanelet2 OSM XML, OpenDRIVE or GeoJSON, one file per scene (crate `maps`).
 
 use std::collections::HashSet;
 use std::path::PathBuf;
@@ -15,20 +15,25 @@ use crate::viz_cmd::file_stem;
 pub const EXAMPLES: &str = "\
 Examples:
   bevgraph export-map --scenes pred.jsonl --format lanelet2 --out maps/
+  bevgraph export-map --scenes pred.jsonl --format opendrive --out maps/
   bevgraph export-map --scenes data/synth-val --split val --format geojson --out maps-gt/
   bevgraph export-map --scenes pred.jsonl --token synth-00000007-000012 --format lanelet2 \\
       --origin 48.137,11.575 --lane-width 3.2 --out maps/
 
-Each scene becomes OUT/<token>.osm (Lanelet2) or OUT/<token>.geojson. The map is in the
+Each scene becomes OUT/<token>.osm (Lanelet2), OUT/<token>.xodr (OpenDRIVE) or
+OUT/<token>.geojson. The map is in the
 camera's bird's-eye-view frame: BEV x is the map's local x (east), BEV z its local y
 (north), metres, placed on the globe by the local tangent plane at --origin (latitude and
 longitude; load a Lanelet2 file with lanelet2.io.load(path,
 lanelet2.projection.LocalCartesianProjector(lanelet2.io.Origin(lat, lon))) at the same
 origin). Predicted lanes and objects scoring at most --min-score are left out; lanes joined
-by a successor edge meet in one point (the junction merged as in the pictures), and in
-Lanelet2 they share their boundary nodes there, so its routing graph has the edge.
+by a successor edge meet in one point and one direction (the junction merged as in the
+pictures); in Lanelet2 they share their boundary nodes there, so its routing graph has the
+edge; in OpenDRIVE they link directly or through a direct junction with a connection per
+edge.
 Lanelet2 files hold the lanes (one lanelet per centerline, boundaries half a lane width
-either side); GeoJSON files the lanes (LineStrings: id, score, successors) and the objects
+either side); OpenDRIVE files a road per centerline (the curve as an exact paramPoly3, one
+driving lane of the lane width); GeoJSON files the lanes (LineStrings: id, score, successors) and the objects
 (Polygons: class, score, heading in degrees from east). A scene without lanes gives an
 empty map (a note says how many).";
 
@@ -39,6 +44,9 @@ pub enum MapFormat {
     Lanelet2,
     /// GeoJSON (RFC 7946): lanes as LineStrings, objects as Polygons.
     Geojson,
+    /// OpenDRIVE 1.7: lanes as roads with one driving lane, successors as road links or
+    /// direct junctions.
+    Opendrive,
 }
 
 /// Arguments of `bevgraph export-map`.
@@ -140,6 +148,7 @@ pub fn run(a: &ExportMapArgs) -> Result<()> {
     let ext = match a.format {
         MapFormat::Lanelet2 => "osm",
         MapFormat::Geojson => "geojson",
+        MapFormat::Opendrive => "xodr",
     };
     let mut names = HashSet::new();
     let mut empty = 0usize;
@@ -154,6 +163,7 @@ pub fn run(a: &ExportMapArgs) -> Result<()> {
         }
         let text = match a.format {
             MapFormat::Lanelet2 => maps::lanelet2::to_osm(s, &opts),
+            MapFormat::Opendrive => maps::opendrive::to_xodr(s, &opts),
             MapFormat::Geojson => {
                 let mut t = serde_json::to_string_pretty(&maps::geojson::to_geojson(s, &opts))?;
                 t.push('\n');

@@ -49,8 +49,8 @@ enum Command {
     /// Export a checkpoint as an ONNX model (for ONNX Runtime: `predict --engine ort`).
     #[command(after_help = export_cmd::EXAMPLES)]
     Export(export_cmd::ExportArgs),
-    /// Write scenes as map files for planners and map tools: Lanelet2 (OSM XML) or
-    /// GeoJSON, one per scene.
+    /// Write scenes as map files for planners and map tools: Lanelet2 (OSM XML), OpenDRIVE
+    /// or GeoJSON, one per scene.
     #[command(after_help = export_map_cmd::EXAMPLES)]
     ExportMap(export_map_cmd::ExportMapArgs),
     /// Import a model of another code base (`import stsu`: the STSU reference code's

@@ -1,8 +1,10 @@
 //! `bevgraph export-map` end to end: a predicted lane graph with a fork and a merge, and a
-//! synthetic dataset's ground truth, written as Lanelet2 and GeoJSON; the Lanelet2 file read
-//! back by the `lanelet2` package itself (`scripts/lanelet2_check.py`): no loader error, every
-//! successor edge in its routing graph, every lanelet's centerline within 0.1 m of ours;
-//! bad input named.
+//! synthetic dataset's ground truth, written as Lanelet2, OpenDRIVE and GeoJSON; the
+//! Lanelet2 file read back by the `lanelet2` package itself (`scripts/lanelet2_check.py`): no
+//! loader error, every successor edge in its routing graph, every lanelet's centerline within
+//! 0.1 m of ours; the OpenDRIVE file checked by ASAM's quality checker (no issue) and read
+//! back by pyxodr (`scripts/opendrive_check.py`): reference lines within 1 cm, links exactly
+//! the edges; bad input named.
 
 use std::path::Path;
 
@@ -91,6 +93,66 @@ fn lanelet2_and_geojson_of_a_predicted_graph() {
     assert_eq!(r["can_pass"], true, "{r}");
     for (lane, d) in r["centerline_deviation_m"].as_object().expect("deviations") {
         assert!(d.as_f64().is_some_and(|d| d < 0.1), "lane {lane}: {d} m");
+    }
+}
+
+#[test]
+fn opendrive_of_a_predicted_graph_passes_asams_checker_and_reads_back() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scenes = tmp.path().join("pred.jsonl");
+    std::fs::write(&scenes, format!("{SCENE}\n")).expect("write");
+    let out = tmp.path().join("maps");
+    let text =
+        String::from_utf8_lossy(&ok(export(&scenes, "opendrive", &out, &[])).stdout).into_owned();
+    assert!(text.contains("wrote 1 xodr map"), "{text}");
+    ok(export(&scenes, "geojson", &out, &[]));
+    let (xodr, geojson) = (out.join("fork_merge.xodr"), out.join("fork_merge.geojson"));
+    let xml = std::fs::read_to_string(&xodr).expect("xodr");
+    assert!(
+        xml.contains("type=\"direct\"") && xml.contains("paramPoly3"),
+        "{xml}"
+    );
+
+    let Some(python) = testkit::python(
+        "export_map_cli::opendrive_of_a_predicted_graph_passes_asams_checker_and_reads_back",
+        testkit::Tool::OpenDrive,
+    ) else {
+        return;
+    };
+    let script = testkit::repo_root().join("scripts/opendrive_check.py");
+    let run = std::process::Command::new(&python)
+        .args([s(&script), s(&xodr), s(&geojson)])
+        .output()
+        .expect("run python");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let r: Value = serde_json::from_slice(&run.stdout).expect("the check's JSON");
+    // ASAM's checker: no issue at all, and its schema and linkage checks ran.
+    assert_eq!(r["issues"], serde_json::json!([]), "{r}");
+    for checker in [
+        "check_asam_xodr_xml_valid_schema",
+        "check_asam_xodr_road_linkage_is_junction_needed",
+        "check_asam_xodr_road_geometry_parampoly3_length_match",
+    ] {
+        assert_eq!(r["checker_status"][checker], "StatusType.COMPLETED", "{r}");
+    }
+    // pyxodr: the roads, their reference lines within 1 cm of our curves, the links exactly
+    // the scene's edges (direct junctions carry only those).
+    assert_eq!(r["roads"], serde_json::json!([0, 1, 2, 3]), "{r}");
+    assert_eq!(r["links"], r["geojson_edges"], "{r}");
+    assert_eq!(
+        r["links"],
+        serde_json::json!([[0, 1], [0, 2], [3, 1]]),
+        "{r}"
+    );
+    for (lane, d) in r["reference_line_deviation_m"]
+        .as_object()
+        .expect("deviations")
+    {
+        assert!(d.as_f64().is_some_and(|d| d < 0.01), "lane {lane}: {d} m");
     }
 }
 

@@ -1,5 +1,6 @@
 //! Lane graphs out to map tools and planners: a [`Scene`]'s centerlines, successor edges and
-//! objects written as a Lanelet2 map ([`lanelet2`], OSM XML) or as GeoJSON ([`geojson`]).
+//! objects written as a Lanelet2 map ([`lanelet2`], OSM XML), an OpenDRIVE map
+//! ([`opendrive`]) or GeoJSON ([`geojson`]).
 //!
 //! # Frames
 //!
@@ -15,13 +16,16 @@
 //! about [`MapOptions::step`] apart ([`LaneMap`]). The scene's successor edges join lane
 //! ends into junctions as the pictures merge them ([`scene::merge_junctions`]): every end in
 //! a junction moves to the junction's centre, so a lane and its successors meet in one
-//! point, and they share one direction there (the mean of the joined ends' directions).
+//! point, and they share one direction there (the mean of the joined ends' directions): a
+//! curve with an end in a junction is raised to a cubic (the same curve) whose end leg is
+//! turned onto that direction, its length kept, so successive lanes join without a kink.
 //! The left and right boundaries of a lanelet are the centerline offset by half of
 //! [`MapOptions::lane_width`] along its normal; at a junction both boundaries use the
 //! junction's direction, so successors share their boundary end points.
 
 pub mod geojson;
 pub mod lanelet2;
+pub mod opendrive;
 
 use geom::{Bezier, Point};
 use scene::{LaneGraph, Scene};
@@ -107,6 +111,8 @@ pub struct MapLane {
     pub index: usize,
     /// Its score (`None` for ground truth).
     pub score: Option<f64>,
+    /// The control points of its curve, the ends moved onto their junctions.
+    pub control: Vec<Point>,
     /// The centerline samples, start to end.
     pub center: Vec<Point>,
     /// The left boundary (in the direction of travel), one point per sample.
@@ -170,25 +176,33 @@ impl LaneMap {
         let merged = scene::merge_junctions(&kept_graph, 0.5);
         let ends = scene::junctions(&kept_graph, 0.5);
         let count = ends.iter().flatten().max().map_or(0, |&m| m + 1);
-        let curves: Vec<Vec<Point>> = merged
-            .iter()
-            // BEV (x, z) is local (x, y) as it stands.
-            .map(|c| sample(&c.points, opts.step))
-            .collect();
-        // The direction of each junction: the mean of its ends' unit directions.
+        // The direction of each junction: the mean of its ends' unit directions (the curves'
+        // first and last control legs).
         let mut dir = vec![[0.0f64; 2]; count];
-        for (k, curve) in curves.iter().enumerate() {
+        for (k, c) in merged.iter().enumerate() {
             for (end, j) in ends[2 * k..2 * k + 2].iter().enumerate() {
-                if let (Some(j), Some(d)) = (*j, unit(end_direction(curve, end == 1))) {
+                if let (Some(j), Some(d)) = (*j, unit(end_direction(&c.points, end == 1))) {
                     dir[j][0] += d[0];
                     dir[j][1] += d[1];
                 }
             }
         }
-        let lanes = curves
+        let dir: Vec<Option<Point>> = dir.into_iter().map(unit).collect();
+        // Every curve tangent to its junctions' directions, then sampled (BEV (x, z) is
+        // local (x, y) as it stands).
+        let controls: Vec<Vec<Point>> = merged
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let at = |end: usize| ends[2 * k + end].and_then(|j| dir[j]);
+                tangent_to(&c.points, at(0), at(1))
+            })
+            .collect();
+        let lanes = controls
             .into_iter()
             .enumerate()
-            .map(|(k, center)| {
+            .map(|(k, control)| {
+                let center = sample(&control, opts.step);
                 let lane_ends = [ends[2 * k], ends[2 * k + 1]];
                 let n = center.len();
                 let (mut left, mut right) = (Vec::with_capacity(n), Vec::with_capacity(n));
@@ -201,7 +215,7 @@ impl LaneMap {
                         None
                     };
                     let d = at_end
-                        .and_then(|j| unit(dir[j]))
+                        .and_then(|j| dir[j])
                         .or_else(|| unit(tangent(&center, i)))
                         .unwrap_or([0.0, 1.0]);
                     let h = 0.5 * opts.lane_width;
@@ -213,6 +227,7 @@ impl LaneMap {
                 MapLane {
                     index: keep[k],
                     score: graph.lanes[keep[k]].score,
+                    control,
                     center,
                     left,
                     right,
@@ -228,7 +243,8 @@ impl LaneMap {
     }
 }
 
-/// The direction of travel at the start (`end = false`) or the end of a sampled curve.
+/// The direction of travel at the start (`end = false`) or the end of a curve's control
+/// polygon.
 fn end_direction(c: &[Point], end: bool) -> Point {
     let n = c.len();
     let (a, b) = if end {
@@ -237,6 +253,41 @@ fn end_direction(c: &[Point], end: bool) -> Point {
         (c[0], c[1])
     };
     [b[0] - a[0], b[1] - a[1]]
+}
+
+/// A Bezier curve of degree 1 to 3 made tangent to `start` and `end` (unit directions) at
+/// its ends, where given: raised to a cubic (the same curve), whose first and last control
+/// legs are turned onto those directions, their lengths kept. Other curves, or none given,
+/// come back unchanged.
+fn tangent_to(c: &[Point], start: Option<Point>, end: Option<Point>) -> Vec<Point> {
+    if (start.is_none() && end.is_none()) || !(2..=4).contains(&c.len()) {
+        return c.to_vec();
+    }
+    let lerp = |a: Point, b: Point, t: f64| [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+    let mut cubic = match c.len() {
+        2 => vec![
+            c[0],
+            lerp(c[0], c[1], 1.0 / 3.0),
+            lerp(c[0], c[1], 2.0 / 3.0),
+            c[1],
+        ],
+        3 => vec![
+            c[0],
+            lerp(c[0], c[1], 2.0 / 3.0),
+            lerp(c[2], c[1], 2.0 / 3.0),
+            c[2],
+        ],
+        _ => c.to_vec(),
+    };
+    if let Some(d) = start {
+        let l = geom::distance(cubic[0], cubic[1]);
+        cubic[1] = [cubic[0][0] + l * d[0], cubic[0][1] + l * d[1]];
+    }
+    if let Some(d) = end {
+        let l = geom::distance(cubic[3], cubic[2]);
+        cubic[2] = [cubic[3][0] - l * d[0], cubic[3][1] - l * d[1]];
+    }
+    cubic
 }
 
 /// The direction of travel at sample `i` (central difference inside).

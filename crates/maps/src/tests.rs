@@ -83,6 +83,11 @@ fn successors_meet_in_one_point_with_shared_boundary_ends() {
         assert_eq!(last(&a.left), next.left[0]);
         assert_eq!(last(&a.right), next.right[0]);
     }
+    // ... in one direction: the curves are tangent to it there.
+    let dir = |c: &[Point], end: bool| unit(end_direction(c, end)).expect("a direction");
+    for next in [b, c] {
+        assert!(geom::distance(dir(&a.control, true), dir(&next.control, false)) < 1e-12);
+    }
     // The junction is the mean of the three ends.
     let mean = [(0.0 + 0.1 - 0.1) / 3.0, (20.0 + 20.2 + 20.1) / 3.0];
     assert!(geom::distance(last(&a.center), mean) < 1e-12);
@@ -226,4 +231,59 @@ fn lanelet2_shares_the_junction_nodes_and_tags_every_node() {
             assert!(geom::distance(nodes[id], *p) < 1e-5);
         }
     }
+}
+
+/// The paramPoly3 of a quadratic Bezier is the curve itself: evaluated at `p` in the start
+/// frame and turned back, it gives `B(p)` to 1e-9 m; roads link directly where one lane
+/// meets one, through a direct junction with one connection per edge elsewhere.
+#[test]
+fn opendrive_reference_lines_are_the_bezier_curves_exactly() {
+    let xml = opendrive::to_xodr(&fork(), &opts());
+    let doc = roxmltree::Document::parse(&xml).expect("well-formed XML");
+    let map = LaneMap::new(&fork(), &opts());
+    let roads: Vec<_> = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("road"))
+        .collect();
+    assert_eq!(roads.len(), 3);
+    for (road, lane) in roads.iter().zip(&map.lanes) {
+        let g = road
+            .descendants()
+            .find(|n| n.has_tag_name("geometry"))
+            .expect("geometry");
+        let num = |n: roxmltree::Node, k: &str| n.attribute(k).expect(k).parse::<f64>().expect(k);
+        let (x, y, hdg) = (num(g, "x"), num(g, "y"), num(g, "hdg"));
+        let poly = g.first_element_child().expect("paramPoly3");
+        assert_eq!(poly.tag_name().name(), "paramPoly3");
+        let k: Vec<f64> = ["aU", "bU", "cU", "dU", "aV", "bV", "cV", "dV"]
+            .iter()
+            .map(|a| num(poly, a))
+            .collect();
+        let curve = Bezier::new(lane.control.clone()).expect("curve");
+        for i in 0..=10 {
+            let p = f64::from(i) / 10.0;
+            let u = k[0] + k[1] * p + k[2] * p * p + k[3] * p * p * p;
+            let v = k[4] + k[5] * p + k[6] * p * p + k[7] * p * p * p;
+            let (s, c) = hdg.sin_cos();
+            let got = [x + u * c - v * s, y + u * s + v * c];
+            assert!(geom::distance(got, curve.eval(p)) < 1e-9, "{got:?} at {p}");
+        }
+    }
+    let junctions: Vec<_> = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("junction"))
+        .collect();
+    assert_eq!(junctions.len(), 1, "the fork");
+    assert_eq!(junctions[0].attribute("type"), Some("direct"));
+    let pairs: Vec<(&str, &str)> = junctions[0]
+        .children()
+        .filter(|n| n.has_tag_name("connection"))
+        .map(|c| {
+            (
+                c.attribute("incomingRoad").expect("in"),
+                c.attribute("linkedRoad").expect("out"),
+            )
+        })
+        .collect();
+    assert_eq!(pairs, vec![("1", "2"), ("1", "3")]);
 }

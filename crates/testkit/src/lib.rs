@@ -61,11 +61,13 @@ pub enum Tool {
     Weights,
     /// Python's `lanelet2` (PyPI; `BEVGRAPH_LANELET2_PYTHON`).
     Lanelet2,
+    /// Python's `asam-qc-opendrive` and `pyxodr` (PyPI; `BEVGRAPH_OPENDRIVE_PYTHON`).
+    OpenDrive,
 }
 
 impl Tool {
     /// Every tool, in a fixed order.
-    pub const ALL: [Tool; 7] = [
+    pub const ALL: [Tool; 8] = [
         Tool::Torch,
         Tool::Ort,
         Tool::OrtPython,
@@ -73,6 +75,7 @@ impl Tool {
         Tool::Chromium,
         Tool::Weights,
         Tool::Lanelet2,
+        Tool::OpenDrive,
     ];
 
     /// The environment variable whose value `1` makes a missing tool a failure.
@@ -85,6 +88,7 @@ impl Tool {
             Tool::Chromium => "BEVGRAPH_REQUIRE_CHROMIUM",
             Tool::Weights => "BEVGRAPH_REQUIRE_WEIGHTS",
             Tool::Lanelet2 => "BEVGRAPH_REQUIRE_LANELET2",
+            Tool::OpenDrive => "BEVGRAPH_REQUIRE_OPENDRIVE",
         }
     }
 
@@ -108,6 +112,11 @@ impl Tool {
             Tool::Lanelet2 => Some((
                 "BEVGRAPH_LANELET2_PYTHON",
                 "a Python with lanelet2 1.2.3: .ci/run installs one into .cache/venv-lanelet2",
+            )),
+            Tool::OpenDrive => Some((
+                "BEVGRAPH_OPENDRIVE_PYTHON",
+                "a Python with asam-qc-opendrive 1.0.0 and pyxodr 0.1.3: .ci/run installs one \
+                 into .cache/venv-opendrive",
             )),
             Tool::Ort | Tool::Chromium | Tool::Weights => None,
         }
