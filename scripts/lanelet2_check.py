@@ -13,23 +13,12 @@ two boundaries) lies from our centerline at most (metres, both ways). Needs `lan
 """
 
 import json
-import math
 import sys
 
 import lanelet2
 from lanelet2.io import Origin
 from lanelet2.projection import LocalCartesianProjector
-
-
-def point_to_polyline(p, line):
-    best = math.inf
-    for a, b in zip(line, line[1:]):
-        dx, dy = b[0] - a[0], b[1] - a[1]
-        n = dx * dx + dy * dy
-        t = 0.0 if n == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / n))
-        q = (a[0] + t * dx, a[1] + t * dy)
-        best = min(best, math.hypot(p[0] - q[0], p[1] - q[1]))
-    return best
+from map_compare import apart
 
 
 def main(osm, geojson, lat, lon):
@@ -61,10 +50,7 @@ def main(osm, geojson, lat, lon):
 
     deviation = {}
     for i, ll in lanelets.items():
-        theirs = [(p.x, p.y) for p in ll.centerline]
-        d1 = max(point_to_polyline(p, ours[i]) for p in theirs)
-        d2 = max(point_to_polyline(p, theirs) for p in ours[i])
-        deviation[str(i)] = max(d1, d2)
+        deviation[str(i)] = apart([(p.x, p.y) for p in ll.centerline], ours[i])
 
     json.dump(
         {

@@ -19,6 +19,7 @@ import math
 import sys
 
 import numpy as np
+from map_compare import apart
 from pyxodr.road_objects.network import RoadNetwork
 from qc_baselib import Configuration, Result
 from qc_opendrive import constants
@@ -40,16 +41,6 @@ def local(origin, lat, lon):
     east = np.array([-math.sin(lon0), math.cos(lon0), 0.0])
     north = np.array([-math.sin(lat0) * math.cos(lon0), -math.sin(lat0) * math.sin(lon0), math.cos(lat0)])
     return (float(d @ east), float(d @ north))
-
-
-def point_to_polyline(p, line):
-    best = math.inf
-    for a, b in zip(line, line[1:]):
-        dx, dy = b[0] - a[0], b[1] - a[1]
-        n = dx * dx + dy * dy
-        t = 0.0 if n == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / n))
-        best = min(best, math.hypot(p[0] - a[0] - t * dx, p[1] - a[1] - t * dy))
-    return best
 
 
 def quality(xodr):
@@ -85,11 +76,7 @@ def main(xodr, geojson):
     for road in roads:
         lane = int(road.road_xml.attrib["name"].split()[-1])
         lane_of[road.id] = lane
-        theirs = [tuple(p) for p in road.reference_line]
-        deviation[str(lane)] = max(
-            max(point_to_polyline(p, ours[lane]) for p in theirs),
-            max(point_to_polyline(p, theirs) for p in ours[lane]),
-        )
+        deviation[str(lane)] = apart([tuple(p) for p in road.reference_line], ours[lane])
     links = set()
     for road in roads:
         succ = road.successor_data[0]

@@ -6,7 +6,7 @@
 //! back by pyxodr (`scripts/opendrive_check.py`): reference lines within 1 cm, links exactly
 //! the edges; bad input named.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::common::{bevgraph, ok, s};
 use serde_json::Value;
@@ -34,18 +34,42 @@ fn export(scenes: &Path, format: &str, out: &Path, extra: &[&str]) -> std::proce
     bevgraph(&args)
 }
 
+/// [`SCENE`] exported as `format` (files `.ext`) and as GeoJSON into `tmp/maps`; returns
+/// the two files.
+fn export_scene(tmp: &Path, format: &str, ext: &str) -> (PathBuf, PathBuf) {
+    let scenes = tmp.join("pred.jsonl");
+    std::fs::write(&scenes, format!("{SCENE}\n")).expect("write");
+    let out = tmp.join("maps");
+    let text = String::from_utf8_lossy(&ok(export(&scenes, format, &out, &[])).stdout).into_owned();
+    assert!(text.contains(&format!("wrote 1 {ext} map")), "{text}");
+    ok(export(&scenes, "geojson", &out, &[]));
+    // The token's slash is not a directory.
+    (
+        out.join(format!("fork_merge.{ext}")),
+        out.join("fork_merge.geojson"),
+    )
+}
+
+/// The JSON a check script prints, run by `python` with `args`.
+fn check(python: &Path, script: &str, args: &[&str]) -> Value {
+    let script = testkit::repo_root().join("scripts").join(script);
+    let run = std::process::Command::new(python)
+        .arg(&script)
+        .args(args)
+        .output()
+        .expect("run python");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    serde_json::from_slice(&run.stdout).expect("the check's JSON")
+}
+
 #[test]
 fn lanelet2_and_geojson_of_a_predicted_graph() {
     let tmp = tempfile::tempdir().expect("tmp");
-    let scenes = tmp.path().join("pred.jsonl");
-    std::fs::write(&scenes, format!("{SCENE}\n")).expect("write");
-    let out = tmp.path().join("maps");
-    let text =
-        String::from_utf8_lossy(&ok(export(&scenes, "lanelet2", &out, &[])).stdout).into_owned();
-    assert!(text.contains("wrote 1 osm map"), "{text}");
-    ok(export(&scenes, "geojson", &out, &[]));
-    // The token's slash is not a directory.
-    let (osm, geojson) = (out.join("fork_merge.osm"), out.join("fork_merge.geojson"));
+    let (osm, geojson) = export_scene(tmp.path(), "lanelet2", "osm");
     let g: Value = serde_json::from_str(&std::fs::read_to_string(&geojson).expect("geojson"))
         .expect("valid JSON");
     let features = g["features"].as_array().expect("features");
@@ -67,17 +91,11 @@ fn lanelet2_and_geojson_of_a_predicted_graph() {
     ) else {
         return;
     };
-    let script = testkit::repo_root().join("scripts/lanelet2_check.py");
-    let run = std::process::Command::new(&python)
-        .args([s(&script), s(&osm), s(&geojson), ORIGIN[0], ORIGIN[1]])
-        .output()
-        .expect("run python");
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
+    let r = check(
+        &python,
+        "lanelet2_check.py",
+        &[s(&osm), s(&geojson), ORIGIN[0], ORIGIN[1]],
     );
-    let r: Value = serde_json::from_slice(&run.stdout).expect("the check's JSON");
     assert_eq!(r["errors"], serde_json::json!([]), "{r}");
     assert_eq!(r["lanelets"], serde_json::json!([0, 1, 2, 3]), "{r}");
     assert_eq!(r["edges_missing"], serde_json::json!([]), "{r}");
@@ -99,14 +117,7 @@ fn lanelet2_and_geojson_of_a_predicted_graph() {
 #[test]
 fn opendrive_of_a_predicted_graph_passes_asams_checker_and_reads_back() {
     let tmp = tempfile::tempdir().expect("tmp");
-    let scenes = tmp.path().join("pred.jsonl");
-    std::fs::write(&scenes, format!("{SCENE}\n")).expect("write");
-    let out = tmp.path().join("maps");
-    let text =
-        String::from_utf8_lossy(&ok(export(&scenes, "opendrive", &out, &[])).stdout).into_owned();
-    assert!(text.contains("wrote 1 xodr map"), "{text}");
-    ok(export(&scenes, "geojson", &out, &[]));
-    let (xodr, geojson) = (out.join("fork_merge.xodr"), out.join("fork_merge.geojson"));
+    let (xodr, geojson) = export_scene(tmp.path(), "opendrive", "xodr");
     let xml = std::fs::read_to_string(&xodr).expect("xodr");
     assert!(
         xml.contains("type=\"direct\"") && xml.contains("paramPoly3"),
@@ -119,17 +130,7 @@ fn opendrive_of_a_predicted_graph_passes_asams_checker_and_reads_back() {
     ) else {
         return;
     };
-    let script = testkit::repo_root().join("scripts/opendrive_check.py");
-    let run = std::process::Command::new(&python)
-        .args([s(&script), s(&xodr), s(&geojson)])
-        .output()
-        .expect("run python");
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let r: Value = serde_json::from_slice(&run.stdout).expect("the check's JSON");
+    let r = check(&python, "opendrive_check.py", &[s(&xodr), s(&geojson)]);
     // ASAM's checker: no issue at all, and its schema and linkage checks ran.
     assert_eq!(r["issues"], serde_json::json!([]), "{r}");
     for checker in [
