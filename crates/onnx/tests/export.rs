@@ -154,7 +154,7 @@ fn flops_follow_the_presets() {
     // Random weights are enough to count: the graph's shapes do not depend on them.
     let dev = Device::flex();
     let flops = |cfg: &StsuConfig, size: [usize; 2]| {
-        let net = cfg.init(&dev);
+        let net = crate::common::locked(|| cfg.init(&dev));
         onnx::export(
             &net,
             cfg,
@@ -184,7 +184,7 @@ fn flops_follow_the_presets() {
 fn unsupported_settings_name_the_module() {
     let dev = Device::flex();
     let cfg = StsuConfig::tiny();
-    let mut net = cfg.init(&dev);
+    let mut net = crate::common::locked(|| cfg.init(&dev));
     net.input_proj.padding = PaddingConfig2d::Same;
     let err = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect_err("Same padding");
     assert_eq!(
@@ -192,7 +192,7 @@ fn unsupported_settings_name_the_module() {
         "cannot export to ONNX: input_proj: `Same` padding (only explicit and valid padding are exported)"
     );
 
-    let mut net = cfg.init(&dev);
+    let mut net = crate::common::locked(|| cfg.init(&dev));
     net.transformer.encoder.layers[0].self_attn.quiet_softmax = true;
     let err = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect_err("quiet softmax");
     assert!(
@@ -206,7 +206,7 @@ fn unsupported_settings_name_the_module() {
 fn written_atomically_and_write_errors_name_the_file() {
     let dev = Device::flex();
     let cfg = StsuConfig::tiny();
-    let net = cfg.init(&dev);
+    let net = crate::common::locked(|| cfg.init(&dev));
     let exported = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect("exports");
     let tmp = tempfile::tempdir().expect("tempdir");
     let path = tmp.path().join("tiny.onnx");

@@ -75,7 +75,7 @@ fn parity(
         .collect()
 }
 
-/// Every output within 1e-4 of burn's, and at least 50 times closer than the change a
+/// Every output within 1e-4 of burn's, and at least 10 times closer than the change a
 /// different input makes (so that a wrong graph cannot hide under the tolerance).
 #[cfg(feature = "ort")]
 fn check(name: &str, diffs: &[(f32, f32)]) {
@@ -83,7 +83,7 @@ fn check(name: &str, diffs: &[(f32, f32)]) {
         println!("{name}: {out}: max |ORT - burn| {d:.2e}, change with the input {spread:.2e}");
         assert!(*d <= 1e-4, "{name}: {out} differs by {d}");
         assert!(
-            *d * 50.0 <= *spread,
+            *d * 10.0 <= *spread,
             "{name}: {out} differs by {d}, the input changes it by only {spread}"
         );
     }

@@ -44,11 +44,34 @@ impl ModuleMapper for RandomBatchNorms {
     }
 }
 
+/// The device's random generator is one for the process: a test's seeding and drawing must
+/// not interleave with another test's (the tests of this binary run in parallel), or its
+/// weights and inputs depend on the other tests' timing.
+static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// `f` (which draws from the device's generator) run while no other test draws.
+pub fn locked<T>(f: impl FnOnce() -> T) -> T {
+    let _turn = RNG
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    f()
+}
+
+/// `f` run right after seeding `device` with `seed`, no other test drawing in between.
+fn seeded<T>(device: &Device, seed: u64, f: impl FnOnce() -> T) -> T {
+    let _turn = RNG
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    device.seed(seed);
+    f()
+}
+
 /// `cfg`'s network, seeded, with random batch-norm statistics, in inference mode.
 pub fn network(cfg: &StsuConfig, device: &Device, seed: u64) -> Stsu {
-    device.seed(seed);
-    let net = cfg.init(device);
-    net.map(&mut RandomBatchNorms { path: Vec::new() }).valid()
+    seeded(device, seed, || {
+        let net = cfg.init(device);
+        net.map(&mut RandomBatchNorms { path: Vec::new() }).valid()
+    })
 }
 
 /// Two cameras that differ (intrinsics, height), given at 1600 x 900.
@@ -69,13 +92,14 @@ pub fn camera(i: usize, left_hand_traffic: bool) -> SampleCamera {
 
 /// A seeded random batch at `size`; sample `i` is left-hand iff `left[i]`.
 pub fn input(size: [usize; 2], left: &[bool], device: &Device, seed: u64) -> StsuInput {
-    device.seed(seed);
     let [h, w] = size;
-    let images = Tensor::<4>::random(
-        [left.len(), 3, h, w],
-        Distribution::Uniform(0.0, 1.0),
-        device,
-    );
+    let images = seeded(device, seed, || {
+        Tensor::<4>::random(
+            [left.len(), 3, h, w],
+            Distribution::Uniform(0.0, 1.0),
+            device,
+        )
+    });
     let cams: Vec<SampleCamera> = left
         .iter()
         .enumerate()
