@@ -30,6 +30,10 @@ Commands (run `bench/setup.sh` first for a Python with torch, numpy and safetens
                              the GT targets and the learning rates); runs crates/train's step
                              (matching with scipy, the set criterion, backward, clipping, AdamW)
                              on each batch and reports the median step time after W steps
+  flops DIR [--json FILE]    counts the floating-point operations of the forward pass on
+                             io.safetensors's input, and of forward + backward in training
+                             mode (torch.utils.flop_counter: matrix products and
+                             convolutions, 2 per multiply-add)
   torchvision-resnet OUT     writes OUT/resnet.pth, a torchvision-layout ResNet state dict
         [--block basic|bottleneck] [--layers 1,1,1,1] [--width 8] [--seed 0]
                              (conv1, bn1, layer1.0.conv1, ..., downsample.0/1, fc), and
@@ -682,6 +686,34 @@ def cmd_bench(a):
     return 0
 
 
+def cmd_flops(a):
+    from torch.utils.flop_counter import FlopCounterMode
+
+    net, _ = load_model(a.dir)
+    io = load_file(Path(a.dir) / "io.safetensors")
+    args = inputs_of(io)
+    with torch.inference_mode(), FlopCounterMode(display=False) as fwd:
+        net(*args)
+    net.train()
+    with FlopCounterMode(display=False) as both:
+        outs = net(*args)
+        loss = sum(v.float().sum() for o in outs for t in o.values() for v in t.values() if v is not None)
+        loss.backward()
+    result = {
+        "torch": torch.__version__,
+        "input": list(args[0].shape),
+        "forward_flops": fwd.get_total_flops(),
+        "forward_backward_flops": both.get_total_flops(),
+    }
+    print(
+        f"input {result['input']}: forward {result['forward_flops'] / 1e9:.1f} GFLOP, "
+        f"forward + backward {result['forward_backward_flops'] / 1e9:.1f} GFLOP"
+    )
+    if a.json:
+        Path(a.json).write_text(json.dumps(result, indent=1))
+    return 0
+
+
 class TorchvisionBasic(nn.Module):
     """torchvision's BasicBlock key layout: conv1, bn1, conv2, bn2, downsample.{0,1}."""
 
@@ -1000,6 +1032,9 @@ def main(argv=None):
     t.add_argument("--warmup", type=int, default=2)
     t.add_argument("--channels-last", action="store_true")
     t.add_argument("--json")
+    f = sub.add_parser("flops", help="floating-point operations of forward and backward")
+    f.add_argument("dir")
+    f.add_argument("--json")
     r = sub.add_parser("torchvision-resnet", help="a torchvision-layout ResNet checkpoint")
     r.add_argument("out")
     r.add_argument("--block", choices=["basic", "bottleneck"], default="basic")
@@ -1011,6 +1046,7 @@ def main(argv=None):
         "check": cmd_check,
         "bench": cmd_bench,
         "train-bench": cmd_train_bench,
+        "flops": cmd_flops,
         "torchvision-resnet": cmd_torchvision_resnet,
     }[a.cmd](a)
 

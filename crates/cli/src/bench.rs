@@ -78,6 +78,18 @@ pub struct BenchModelArgs {
     /// Seed of the weights and of the input.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Where to run: cpu (burn's flex), wgpu, cuda or cuda:N (those two need bevgraph built
+    /// with the feature), auto (burn's choice).
+    #[arg(long, value_name = "DEVICE", default_value = "cpu")]
+    pub device: model::DeviceSpec,
+    /// Also run the same weights and input on this device (e.g. cpu, with --device cuda)
+    /// and report how far the outputs are apart; fails beyond --tolerance.
+    #[arg(long, value_name = "DEVICE")]
+    pub against: Option<model::DeviceSpec>,
+    /// With --against: the largest difference allowed, relative to each output's largest
+    /// entry.
+    #[arg(long, default_value_t = 1e-3, requires = "against")]
+    pub tolerance: f32,
     /// Fold the batch norms into the convolutions first (Stsu::fold_batch_norm).
     #[arg(long)]
     pub fold_bn: bool,

@@ -1,5 +1,6 @@
-//! `bevgraph bench model`: forward latency of the network on the CPU, per stage, and side
-//! by side with the PyTorch reference (`bench/stsu_torch.py`).
+//! `bevgraph bench model`: forward latency of the network on a device (the CPU by default),
+//! per stage, side by side with the PyTorch reference (`bench/stsu_torch.py`), and with
+//! `--against` the same outputs on another device.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -8,7 +9,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use burn::prelude::*;
 use burn::tensor::Distribution;
-use model::{SampleCamera, Stage, StsuConfig, StsuInput};
+use model::{DeviceSpec, OutputDifference, SampleCamera, Stage, Stsu, StsuConfig, StsuInput};
 use serde_json::{Value, json};
 
 use crate::bench::BenchModelArgs;
@@ -22,7 +23,8 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         return rerun_with_threads(a.threads);
     }
     let threads = rayon_threads().unwrap_or_else(|| crate::resolve_threads(0));
-    let device = Device::flex();
+    let device = a.device.device()?;
+    let backend = model::device::describe(&device);
     device.seed(a.seed);
     let (net, mut cfg, name) = match &a.checkpoint {
         Some(dir) => {
@@ -67,7 +69,7 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
     }
 
     crate::outln!(
-        "model {name}: {} trainable parameters, input {batch} x 3 x {h} x {w}, burn flex, {threads} thread{}{}{}",
+        "model {name}: {} trainable parameters, input {batch} x 3 x {h} x {w}, burn on {backend}, {threads} thread{}{}{}",
         model::num_trainable_params(&net),
         if threads == 1 { "" } else { "s" },
         if a.fold_bn {
@@ -122,15 +124,23 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             stage_json.insert(stage.name().to_owned(), json!(m));
         }
     }
+    let parity = match a.against {
+        Some(spec) => Some(parity(&net, &input, spec, a.tolerance)?),
+        None => None,
+    };
     let mut report = json!({
         "model": name,
         "input": [batch, 3, h, w],
         "threads": threads,
         "fold_bn": a.fold_bn,
         "fused_attention": !a.unfused_attention,
-        "ours": {"engine": "burn-flex", "median_ms": median, "min_ms": min, "times_ms": times,
+        "device": backend,
+        "ours": {"engine": format!("burn-{}", a.device), "median_ms": median, "min_ms": min, "times_ms": times,
                  "stages_median_ms": stage_json},
     });
+    if let Some(p) = parity {
+        report["parity"] = p;
+    }
     if let Some(py) = &a.torch_python {
         let dir = export_dir.as_deref().unwrap_or(Path::new("."));
         let torch = run_reference(
@@ -164,6 +174,51 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
     Ok(())
 }
 
+/// `--against`: `net` and `input` moved to `spec`'s device, run there, and compared with
+/// the outputs here; an error when an output is further off than `tolerance` (relative to
+/// its largest entry).
+fn parity(net: &Stsu, input: &StsuInput, spec: DeviceSpec, tolerance: f32) -> Result<Value> {
+    let other = spec.device()?;
+    let here = net.forward(input.clone());
+    let there = net
+        .clone()
+        .to_device(&other)
+        .forward(input.to_device(&other));
+    let diffs = here.differences(there);
+    let worst = diffs
+        .iter()
+        .map(OutputDifference::relative)
+        .fold(0f32, |m, r| {
+            if m.is_nan() || r.is_nan() {
+                f32::NAN
+            } else {
+                m.max(r)
+            }
+        });
+    crate::outln!(
+        "against {} ({}): worst relative difference {worst:.2e} (tolerance {tolerance:.0e})",
+        spec,
+        model::device::describe(&other)
+    );
+    for d in &diffs {
+        crate::outln!(
+            "  {:<20} off by {:.2e} (largest {:.3})",
+            d.name,
+            d.max_abs,
+            d.scale
+        );
+    }
+    let report = json!({"against": spec, "tolerance": tolerance, "worst_relative": worst,
+                        "outputs": diffs});
+    // NaN (an output that is not finite on one side) fails too.
+    if worst.is_nan() || worst > tolerance {
+        bail!(
+            "the outputs on {spec} differ by {worst:.2e} relative, more than --tolerance {tolerance:.0e}"
+        );
+    }
+    Ok(report)
+}
+
 /// `RAYON_NUM_THREADS` when it is a positive number.
 pub(crate) fn rayon_threads() -> Option<usize> {
     std::env::var(RAYON_THREADS)
@@ -175,14 +230,20 @@ pub(crate) fn rayon_threads() -> Option<usize> {
 /// Runs this same command again with `RAYON_NUM_THREADS=threads` (burn's pool reads it
 /// once, at its first use).
 pub(crate) fn rerun_with_threads(threads: usize) -> Result<()> {
+    rerun_with_env(RAYON_THREADS, &threads.to_string())
+}
+
+/// Runs this same command again with the environment variable `var` set to `value`, and
+/// fails when it fails.
+pub(crate) fn rerun_with_env(var: &str, value: &str) -> Result<()> {
     let exe = std::env::current_exe().context("locating the bevgraph binary")?;
     let status = Command::new(&exe)
         .args(std::env::args_os().skip(1))
-        .env(RAYON_THREADS, threads.to_string())
+        .env(var, value)
         .status()
         .with_context(|| format!("running {}", exe.display()))?;
     if !status.success() {
-        bail!("the benchmark with {RAYON_THREADS}={threads} failed ({status})");
+        bail!("the command with {var}={value} failed ({status})");
     }
     Ok(())
 }

@@ -69,6 +69,10 @@ pub struct BenchTrainArgs {
     /// The reference script.
     #[arg(long, value_name = "FILE", default_value = "bench/stsu_torch.py")]
     pub torch_script: PathBuf,
+    /// Where to train: cpu (burn's flex), wgpu, cuda or cuda:N (those two need bevgraph
+    /// built with the feature), auto (burn's choice); overrides the config's device.
+    #[arg(long, value_name = "DEVICE", default_value = "cpu")]
+    pub device: model::DeviceSpec,
     /// Write the results as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -98,7 +102,9 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
     drop(loader);
     let load_s = t0.elapsed().as_secs_f64();
 
-    let ad = Device::default().autodiff();
+    let host = a.device.device()?;
+    let backend = model::device::describe(&host);
+    let ad = host.clone().autodiff();
     ad.seed(cfg.seed);
     let mut model = cfg.model.init(&ad);
     model.backbone = model
@@ -116,7 +122,7 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
     });
     let stepper = Stepper::new(&cfg, ad.clone(), total)?;
     if let Some(dir) = &export_dir {
-        export(dir, &model, &cfg, &batches, &stepper)?;
+        export(dir, &model, &cfg, &batches, &stepper, &host)?;
         crate::outln!(
             "wrote the initial weights, {} batches and their targets to {}",
             batches.len(),
@@ -124,7 +130,7 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
         );
     }
     crate::outln!(
-        "train {name}: {} parameters{}, batch {} x 3 x {h} x {w}, burn flex, {threads} thread{}{} ({} batches loaded in {load_s:.1} s, not timed)",
+        "train {name}: {} parameters{}, batch {} x 3 x {h} x {w}, burn on {backend}, {threads} thread{}{} ({} batches loaded in {load_s:.1} s, not timed)",
         model::num_trainable_params(&model),
         match cfg.optimizer.frozen_backbone_layers {
             0 => String::new(),
@@ -141,11 +147,16 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
     let mut optim = optimizer(&cfg.optimizer);
     let mut times = Vec::new();
     let mut losses = Vec::new();
+    let mut reserved = 0u64;
     for (i, batch) in batches.iter().enumerate() {
         let t = Instant::now();
         let (next, outcome) = stepper.step(model, &mut optim, batch, i as u64)?;
         model = next;
         let ms = t.elapsed().as_secs_f64() * 1e3;
+        // The device's pools after the step (`None` on flex): their high-water mark.
+        if let Some(u) = host.memory_pool_usage() {
+            reserved = reserved.max(u.bytes_reserved);
+        }
         losses.push(outcome.loss);
         if i as u64 >= a.warmup {
             times.push(ms);
@@ -159,13 +170,21 @@ pub fn run(a: &BenchTrainArgs) -> Result<()> {
         times.len(),
         losses.first().map_or(f64::NAN, |l| l.total)
     );
+    if reserved > 0 {
+        crate::outln!(
+            "device memory: {:.2} GiB reserved at most (the allocator's pools after each step)",
+            reserved as f64 / (1u64 << 30) as f64
+        );
+    }
     let mut report = json!({
         "config": a.config,
         "batch": cfg.batch_size,
         "input": [cfg.batch_size, 3, h, w],
         "threads": threads,
         "workers": cfg.workers,
-        "ours": {"engine": "burn-flex", "median_ms": median, "min_ms": fastest,
+        "device": backend,
+        "device_memory_reserved_bytes": (reserved > 0).then_some(reserved),
+        "ours": {"engine": format!("burn-{}", a.device), "median_ms": median, "min_ms": fastest,
                  "samples_per_s": ours_sps, "times_ms": times, "losses": losses},
     });
     if let (Some(py), Some(dir)) = (&a.torch_python, &export_dir) {
@@ -209,14 +228,14 @@ fn export(
     cfg: &TrainConfig,
     batches: &[HostBatch],
     stepper: &Stepper,
+    host: &Device,
 ) -> Result<()> {
-    let host = Device::default();
     let first = batches.first().context("no batches")?;
     model::torch_reference::write_reference_dir(
         dir,
         &model.valid(),
         &cfg.model,
-        &first.to_input(&host),
+        &first.to_input(host),
     )
     .with_context(|| format!("exporting the initial weights into {}", dir.display()))?;
     let write = |name: &str, bytes: &[u8]| -> Result<()> {
@@ -227,7 +246,7 @@ fn export(
     let mut steps = Vec::with_capacity(batches.len());
     for (i, b) in batches.iter().enumerate() {
         let file = format!("step{i}.safetensors");
-        let bytes = model::torch_reference::InputTensors::new(&b.to_input(&host)).to_bytes()?;
+        let bytes = model::torch_reference::InputTensors::new(&b.to_input(host)).to_bytes()?;
         write(&file, &bytes)?;
         let (lr, backbone_lr) = stepper.learning_rates(i as u64);
         steps.push(json!({

@@ -30,8 +30,9 @@ pub struct EvalArgs {
     /// directory (with dataset.json and samples.jsonl; see --split).
     #[arg(long, value_name = "FILE|DIR")]
     pub gt: PathBuf,
-    /// With a dataset directory as --gt: the split to evaluate (train, val or all).
-    #[arg(long, default_value = "val", value_parser = ["train", "val", "all"])]
+    /// With a dataset directory as --gt: the split to evaluate (train, val, unassigned or
+    /// all).
+    #[arg(long, default_value = "val", value_parser = ["train", "val", "unassigned", "all"])]
     pub split: String,
     /// Predicted scenes, paired with the ground truth by `token`.
     #[arg(long, value_name = "FILE")]
@@ -289,7 +290,7 @@ pub(crate) fn read_dataset(dir: &Path, split: &str) -> Result<(Vec<Scene>, Vec<O
         .collect();
     if records.is_empty() {
         bail!(
-            "{}: no samples in split {split:?} (the dataset has {} train, {} val, {} unassigned); use --split all|train|val",
+            "{}: no samples in split {split:?} (the dataset has {} train, {} val, {} unassigned); use --split all|train|val|unassigned",
             dir.display(),
             counts.train,
             counts.val,

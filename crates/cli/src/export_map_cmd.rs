@@ -56,8 +56,8 @@ pub struct ExportMapArgs {
     /// dataset directory (its ground truth; see --split).
     #[arg(long, value_name = "FILE|DIR")]
     pub scenes: PathBuf,
-    /// With a dataset directory: the split to export (train, val or all).
-    #[arg(long, default_value = "all", value_parser = ["train", "val", "all"])]
+    /// With a dataset directory: the split to export (train, val, unassigned or all).
+    #[arg(long, default_value = "all", value_parser = ["train", "val", "unassigned", "all"])]
     pub split: String,
     /// Export only the scenes with these tokens (repeat the option for more).
     #[arg(long, value_name = "TOKEN")]

@@ -88,8 +88,8 @@ pub struct PredictArgs {
     /// (see --split); the tokens are the samples'.
     #[arg(long, value_name = "DIR")]
     pub dataset: Option<PathBuf>,
-    /// With --dataset: the split to run on (train, val or all).
-    #[arg(long, default_value = "val", value_parser = ["train", "val", "all"], requires = "dataset")]
+    /// With --dataset: the split to run on (train, val, unassigned or all).
+    #[arg(long, default_value = "val", value_parser = ["train", "val", "unassigned", "all"], requires = "dataset")]
     pub split: String,
     /// With --images: the camera as fx,fy,cx,cy[,height] — intrinsics in pixels at the
     /// images' own size, camera height above the ground in metres (default 1.51). Without
@@ -123,6 +123,11 @@ pub struct PredictArgs {
     /// Do not run the refinement net even when the checkpoint has one.
     #[arg(long)]
     pub no_refine: bool,
+    /// Where the burn engine runs the network: auto (burn's choice: CUDA, then wgpu, then
+    /// the CPU, of those built in), cpu, wgpu, cuda or cuda:N (wgpu and cuda need bevgraph
+    /// built with `--features wgpu` / `--features cuda`).
+    #[arg(long, value_name = "DEVICE", default_value = "auto")]
+    pub device: model::DeviceSpec,
     /// The inference engine and its options.
     #[command(flatten)]
     pub engine: crate::predict_engine::EngineArgs,
@@ -292,7 +297,7 @@ struct Job {
 
 /// Runs the prediction.
 pub fn run(a: &PredictArgs) -> Result<()> {
-    let device = Device::default();
+    let device = a.device.device()?;
     let (net, cfg) = model::checkpoint::load(&a.checkpoint, &device)
         .with_context(|| format!("loading the checkpoint {}", a.checkpoint.display()))?;
     let mut engine = crate::predict_engine::Engine::new(&a.engine, net.valid(), &cfg)?;
@@ -379,12 +384,17 @@ pub fn run(a: &PredictArgs) -> Result<()> {
     scene::write_scenes(&a.out, &scenes)
         .with_context(|| format!("writing the predictions {}", a.out.display()))?;
     crate::outln!(
-        "predicted {} scene{} to {} in {secs:.1} s: {:.2} images/s (batch {})",
+        "predicted {} scene{} to {} in {secs:.1} s: {:.2} images/s (batch {}, {})",
         scenes.len(),
         if scenes.len() == 1 { "" } else { "s" },
         a.out.display(),
         scenes.len() as f64 / secs.max(1e-9),
-        a.batch
+        a.batch,
+        if burn_engine {
+            format!("burn on {}", model::device::describe(&device))
+        } else {
+            "ONNX Runtime".to_owned()
+        }
     );
     if let Some(r) = &refiner {
         crate::outln!(
@@ -430,7 +440,7 @@ fn dataset_jobs(dir: &Path, split: &str, model_classes: &[String]) -> Result<Vec
         .collect();
     if jobs.is_empty() {
         bail!(
-            "{}: no samples in split {split:?} (the dataset has {} train, {} val, {} unassigned); use --split all|train|val",
+            "{}: no samples in split {split:?} (the dataset has {} train, {} val, {} unassigned); use --split all|train|val|unassigned",
             dir.display(),
             ds.meta.counts.train,
             ds.meta.counts.val,

@@ -18,6 +18,8 @@ Examples:
   bevgraph train --data data/synth --out runs/small --resume            # after a stop or kill
   bevgraph train --data data/synth --out runs/small --resume --steps 3000   # train longer
   bevgraph train --data data/synth --out runs/small --resume --stop-at 1000 # one piece of it
+  bevgraph train --config configs/train/nuscenes-large.toml --data data/nusc --out runs/nusc --device cuda
+  bevgraph train --config configs/train/synth-small.toml --data mine --out runs/mine --train-split unassigned
   bevgraph predict --checkpoint runs/small/best --dataset data/synth --out pred.jsonl
   bevgraph train --stage refine --config configs/refine/default.toml --data data/synth --out runs/small
 
@@ -63,6 +65,20 @@ pub struct TrainArgs {
     /// continue it with --resume (another --stop-at, or none to finish it).
     #[arg(long, value_name = "STEP", value_parser = clap::value_parser!(u64).range(1..))]
     pub stop_at: Option<u64>,
+    /// Where to train: auto (burn's choice: CUDA, then wgpu, then the CPU, of those built
+    /// in), cpu, wgpu, cuda or cuda:N; overrides the config's device (wgpu and cuda need
+    /// bevgraph built with `--features wgpu` / `--features cuda`).
+    #[arg(long, value_name = "DEVICE")]
+    pub device: Option<model::DeviceSpec>,
+    /// The samples to train on: train, val or unassigned (overrides the config's
+    /// train_split; a dataset of one's own whose scenes are in no split prepares as
+    /// unassigned).
+    #[arg(long, value_name = "SPLIT")]
+    pub train_split: Option<data::dataset::Split>,
+    /// The samples to validate on (overrides the config's val_split; a split with no
+    /// samples: no validation).
+    #[arg(long, value_name = "SPLIT")]
+    pub val_split: Option<data::dataset::Split>,
     /// `main` trains the network; `refine` trains the refinement net on the frozen network
     /// of the finished run in --out (--config is then a configs/refine/*.toml; it writes
     /// RUN/refine/).
@@ -101,6 +117,17 @@ fn run_refine(a: &TrainArgs) -> Result<()> {
     }
     if let Some(t) = a.threads {
         cfg.loader.threads = crate::resolve_threads(t);
+    }
+    if let Some(d) = a.device {
+        cfg.device = d;
+    }
+    if a.train_split.is_some() || a.val_split.is_some() {
+        anyhow::bail!(
+            "--train-split and --val-split are the main run's (RUN/train.json): the refine stage trains and scores on its splits"
+        );
+    }
+    if let (true, Some(name)) = (a.resume, burn_device_rerun(cfg.device)) {
+        return crate::bench_model::rerun_with_env("BURN_DEVICE", name);
     }
     let resume = a.resume && restart_unless_checkpointed(&refine_dir)?;
     let summary = train::refine::train_refine(&cfg, &path, &a.data, &a.out, resume, &mut |r| {
@@ -168,6 +195,18 @@ fn restart_unless_checkpointed(dir: &Path) -> Result<bool> {
     Ok(false)
 }
 
+/// For a resume on `device`: `Some(name)` when this process must run again with
+/// `BURN_DEVICE=name` ([`model::DeviceSpec::burn_device_name`]: burn loads the optimizer
+/// state on its default device first), i.e. when the build's default device is another one
+/// and `BURN_DEVICE` does not already say it.
+fn burn_device_rerun(device: model::DeviceSpec) -> Option<&'static str> {
+    let name = device.burn_device_name()?;
+    let wanted = device.device().ok()?;
+    let default_differs = burn::prelude::Device::default() != wanted;
+    let unset = std::env::var("BURN_DEVICE").map_or(true, |v| !v.eq_ignore_ascii_case(name));
+    (default_differs && unset).then_some(name)
+}
+
 /// Runs the training.
 pub fn run(a: &TrainArgs) -> Result<()> {
     if a.stage == TrainStage::Refine {
@@ -196,6 +235,11 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         cfg.set_workers(n as usize)
             .map_err(|m| anyhow::anyhow!("--workers {n} for {}: {m}", config_path.display()))?;
     }
+    if let Some(d) = a.device {
+        cfg.device = d;
+    }
+    cfg.set_splits(a.train_split, a.val_split)
+        .map_err(|m| anyhow::anyhow!("--val-split for {}: {m}", config_path.display()))?;
     let default_weights = cfg.pretrained.as_deref() == Some(Path::new(DEFAULT_PRETRAINED));
     if let (false, true, Some(dir)) = (
         a.resume,
@@ -203,6 +247,9 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         std::env::var_os("BEVGRAPH_WEIGHTS_DIR"),
     ) {
         cfg.pretrained = Some(PathBuf::from(dir).join(model::pretrained::MOBILENET_V2_FILE));
+    }
+    if let (true, Some(name)) = (a.resume, burn_device_rerun(cfg.device)) {
+        return crate::bench_model::rerun_with_env("BURN_DEVICE", name);
     }
     let resume = a.resume && restart_unless_checkpointed(&a.out)?;
     let opts = TrainOptions {

@@ -3,6 +3,9 @@
 
 mod av2_prepare_cli;
 mod common;
+// `predict --device wgpu`: `cargo test -p bevgraph --features wgpu` (scripts/cubecl-tests.sh).
+#[cfg(feature = "wgpu")]
+mod cubecl_cli;
 mod demo_cli;
 mod determinism;
 mod eval_cli;

@@ -147,6 +147,14 @@ fn bad_configs_name_the_problem() {
             tiny.replace("pretrained = \"none\"", "pretrained = \"nowhere/w.pth\""),
             "scripts/fetch-weights.sh",
         ),
+        (
+            tiny.replace("batch_size = 2", "batch_size = 2\ndevice = \"gpu\""),
+            "unknown device \"gpu\": expected auto, cpu, wgpu, cuda or cuda:N",
+        ),
+        (
+            tiny.replace("batch_size = 2", "batch_size = 2\nval_split = \"train\""),
+            "val_split: is the train split (train)",
+        ),
     ] {
         let cfg = tmp.path().join("bad.toml");
         std::fs::write(&cfg, edit).expect("write");
@@ -178,4 +186,95 @@ fn bad_configs_name_the_problem() {
     ]);
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("train.json"), "{}", stderr(&out));
+}
+
+/// `--device` and the splits from the command line: a backend this build lacks names its
+/// feature, an empty train split lists the dataset's splits, and a run trained on the val
+/// split (validated on the train split) logs the device it trained on.
+#[test]
+fn devices_and_splits_from_the_command_line() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let data = tmp.path().join("data");
+    synth(&data);
+    let train = |run: &str, extra: &[&str]| {
+        let run = tmp.path().join(run);
+        let mut args = vec!["train", "--config", TINY, "--data", s(&data), "--out"];
+        args.push(s(&run));
+        args.extend_from_slice(extra);
+        (bevgraph(&args), run)
+    };
+    let (out, _) = train("bad-device", &["--device", "gpu"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("unknown device \"gpu\""),
+        "{}",
+        stderr(&out)
+    );
+    #[cfg(not(feature = "cuda"))]
+    {
+        let (out, _) = train("no-cuda", &["--device", "cuda:1"]);
+        assert_eq!(out.status.code(), Some(1));
+        assert!(
+            stderr(&out).contains("device cuda:1 needs bevgraph built with `--features cuda`"),
+            "{}",
+            stderr(&out)
+        );
+    }
+    let (out, _) = train("unassigned", &["--train-split", "unassigned"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out)
+            .contains("no samples in the unassigned split (the dataset's splits: train 6, val 2)"),
+        "{}",
+        stderr(&out)
+    );
+    let (out, _) = train("same", &["--val-split", "train"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("is the train split"),
+        "{}",
+        stderr(&out)
+    );
+
+    let (out, run) = train(
+        "on-val",
+        &[
+            "--device",
+            "cpu",
+            "--train-split",
+            "val",
+            "--val-split",
+            "train",
+            "--steps",
+            "2",
+        ],
+    );
+    ok(out);
+    let resolved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("train.json")).expect("train.json"))
+            .expect("json");
+    assert_eq!(
+        (
+            &resolved["device"],
+            &resolved["train_split"],
+            &resolved["val_split"]
+        ),
+        (&"cpu".into(), &"val".into(), &"train".into())
+    );
+    let log = std::fs::read_to_string(run.join("log.jsonl")).expect("log");
+    let start: serde_json::Value =
+        serde_json::from_str(log.lines().next().expect("a line")).expect("json");
+    assert_eq!(start["kind"], "start");
+    assert!(
+        start["backend"]
+            .as_str()
+            .is_some_and(|b| b.contains("Flex")),
+        "{start}"
+    );
+    let eval = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("json"))
+        .find(|l| l["kind"] == "eval")
+        .expect("a validation");
+    assert_eq!(eval["samples"], 6, "validated on the 6 train samples");
 }

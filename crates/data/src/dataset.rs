@@ -388,13 +388,23 @@ impl Split {
         }
     }
 
-    fn parse(s: &str) -> Option<Split> {
+    /// The split named `s` (`train`, `val`, `unassigned`).
+    pub fn parse(s: &str) -> Option<Split> {
         match s {
             "train" => Some(Split::Train),
             "val" => Some(Split::Val),
             "unassigned" => Some(Split::Unassigned),
             _ => None,
         }
+    }
+}
+
+impl std::str::FromStr for Split {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Split, String> {
+        Split::parse(s)
+            .ok_or_else(|| format!("unknown split {s:?}: expected train, val or unassigned"))
     }
 }
 

@@ -59,6 +59,17 @@ impl StsuInput {
         self.images.dims()[0]
     }
 
+    /// The same batch on `device`.
+    #[must_use]
+    pub fn to_device(&self, device: &Device) -> Self {
+        StsuInput {
+            images: self.images.clone().to_device(device),
+            intrinsics: self.intrinsics.clone().to_device(device),
+            camera_height: self.camera_height.clone().to_device(device),
+            left_hand_traffic: self.left_hand_traffic.clone().to_device(device),
+        }
+    }
+
     /// Samples `start..start + len` of the batch.
     pub fn narrow(&self, start: usize, len: usize) -> Self {
         StsuInput {

@@ -56,6 +56,7 @@ pub mod backbone;
 mod boxes;
 pub mod checkpoint;
 mod config;
+pub mod device;
 pub mod head;
 pub mod heads;
 pub mod import;
@@ -72,8 +73,9 @@ pub mod transformer;
 
 pub use boxes::BoxParams;
 pub use config::{CONFIG_ADDITIONS, ConfigError, InputResize, PRESETS, StsuConfig};
+pub use device::{DeviceError, DeviceSpec};
 pub use input::{SampleCamera, StsuInput};
-pub use output::{LaneOutput, ObjectOutput, StsuOutput};
+pub use output::{LaneOutput, ObjectOutput, OutputDifference, StsuOutput};
 pub use params::num_trainable_params;
 pub use postprocess::{MIN_BOX_SIDE, PostProcess, PostProcessConfig, reference_box};
 pub use stsu::{FeatureMaps, Stage, Stsu};

@@ -49,4 +49,78 @@ impl StsuOutput {
     pub fn batch_size(&self) -> usize {
         self.lanes.logits.dims()[0]
     }
+    /// How far `other` (the same network on another device or engine) is from these
+    /// outputs: per output of the last decoder layer, the largest absolute difference and
+    /// the largest entry here (the scale a tolerance is relative to). Reads both back.
+    ///
+    /// # Panics
+    /// When the two have other shapes.
+    pub fn differences(self, other: StsuOutput) -> Vec<OutputDifference> {
+        fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+            t.into_data()
+                .convert::<f32>()
+                .try_to_vec::<f32>()
+                .unwrap_or_default()
+        }
+        let pairs = [
+            (
+                "lane logits",
+                host(self.lanes.logits),
+                host(other.lanes.logits),
+            ),
+            (
+                "lane control points",
+                host(self.lanes.control),
+                host(other.lanes.control),
+            ),
+            (
+                "association logits",
+                host(self.lanes.assoc_logits),
+                host(other.lanes.assoc_logits),
+            ),
+            (
+                "object logits",
+                host(self.objects.logits),
+                host(other.objects.logits),
+            ),
+            (
+                "object boxes",
+                host(self.objects.boxes),
+                host(other.objects.boxes),
+            ),
+        ];
+        pairs
+            .into_iter()
+            .map(|(name, a, b)| {
+                assert_eq!(a.len(), b.len(), "{name}: the outputs differ in size");
+                OutputDifference {
+                    name,
+                    max_abs: a
+                        .iter()
+                        .zip(&b)
+                        .fold(0f32, |m, (x, y)| m.max((x - y).abs())),
+                    scale: a.iter().fold(0f32, |m, v| m.max(v.abs())),
+                }
+            })
+            .collect()
+    }
+}
+
+/// One output's entry of [`StsuOutput::differences`].
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct OutputDifference {
+    /// The output (`lane logits`, `object boxes`, ...).
+    pub name: &'static str,
+    /// The largest absolute difference.
+    pub max_abs: f32,
+    /// The largest absolute entry of the first output.
+    pub scale: f32,
+}
+
+impl OutputDifference {
+    /// [`OutputDifference::max_abs`] relative to the scale (plus a floor of 1e-6, for
+    /// all-zero outputs).
+    pub fn relative(&self) -> f32 {
+        self.max_abs / (self.scale + 1e-6)
+    }
 }

@@ -63,11 +63,14 @@ pub enum Tool {
     Lanelet2,
     /// Python's `asam-qc-opendrive` and `pyxodr` (PyPI; `BEVGRAPH_OPENDRIVE_PYTHON`).
     OpenDrive,
+    /// A wgpu adapter for the tests built with `--features wgpu` (a GPU, or Mesa's software
+    /// Vulkan from Debian's `mesa-vulkan-drivers`).
+    Wgpu,
 }
 
 impl Tool {
     /// Every tool, in a fixed order.
-    pub const ALL: [Tool; 8] = [
+    pub const ALL: [Tool; 9] = [
         Tool::Torch,
         Tool::Ort,
         Tool::OrtPython,
@@ -76,6 +79,7 @@ impl Tool {
         Tool::Weights,
         Tool::Lanelet2,
         Tool::OpenDrive,
+        Tool::Wgpu,
     ];
 
     /// The environment variable whose value `1` makes a missing tool a failure.
@@ -89,6 +93,7 @@ impl Tool {
             Tool::Weights => "BEVGRAPH_REQUIRE_WEIGHTS",
             Tool::Lanelet2 => "BEVGRAPH_REQUIRE_LANELET2",
             Tool::OpenDrive => "BEVGRAPH_REQUIRE_OPENDRIVE",
+            Tool::Wgpu => "BEVGRAPH_REQUIRE_WGPU",
         }
     }
 
@@ -118,7 +123,7 @@ impl Tool {
                 "a Python with asam-qc-opendrive 1.0.0 and pyxodr 0.1.3: .ci/run installs one \
                  into .cache/venv-opendrive",
             )),
-            Tool::Ort | Tool::Chromium | Tool::Weights => None,
+            Tool::Ort | Tool::Chromium | Tool::Weights | Tool::Wgpu => None,
         }
     }
 }

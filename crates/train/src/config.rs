@@ -13,6 +13,9 @@
 //! pretrained = ".cache/weights/mobilenet_v2-b0353104.pth"   # or "none"
 //! # init = "models/stsu"     # or start from a checkpoint directory: its network and weights
 //! #                          # (then no [model] and no pretrained)
+//! device = "auto"             # cpu | wgpu | cuda | cuda:N (model::device; train --device)
+//! train_split = "train"       # the samples trained on: train | val | unassigned
+//! val_split = "val"           # the samples validated on (none there: no validation)
 //!
 //! [model]                     # a preset plus overrides ...
 //! preset = "small"
@@ -33,7 +36,8 @@
 
 use std::path::{Path, PathBuf};
 
-use model::StsuConfig;
+use data::dataset::Split;
+use model::{DeviceSpec, StsuConfig};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -236,6 +240,9 @@ struct RawConfig {
     eval_limit: Option<usize>,
     pretrained: Option<String>,
     init: Option<String>,
+    device: Option<DeviceSpec>,
+    train_split: Option<Split>,
+    val_split: Option<Split>,
     model: Option<ModelSection>,
     matcher: Option<Value>,
     loss: Option<Value>,
@@ -314,6 +321,14 @@ pub struct TrainConfig {
     pub checkpoint_every: u64,
     /// Validate on at most this many val samples (0: all).
     pub eval_limit: usize,
+    /// Where the network trains (`auto`: burn's choice, see [`model::device`]);
+    /// `train --device` overrides it.
+    pub device: DeviceSpec,
+    /// The samples trained on (`train`; `unassigned` for a dataset whose scenes are in no
+    /// split, as a nuScenes-format set of one's own prepares).
+    pub train_split: Split,
+    /// The samples validated on (`val`); a split with no samples skips validation.
+    pub val_split: Split,
 }
 
 /// A [`ConfigError::Parse`] of the TOML `text` with the line, the column and the key: the
@@ -474,6 +489,9 @@ impl TrainConfig {
             eval_every: raw.eval_every.unwrap_or(0),
             checkpoint_every: raw.checkpoint_every.unwrap_or(0),
             eval_limit: raw.eval_limit.unwrap_or(0),
+            device: raw.device.unwrap_or_default(),
+            train_split: raw.train_split.unwrap_or(Split::Train),
+            val_split: raw.val_split.unwrap_or(Split::Val),
         };
         cfg.validate()
             .map_err(|(key, message)| invalid(&key, message))?;
@@ -491,6 +509,21 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// Sets the train and val splits (the command line's overrides), checked as the
+    /// config's own keys are.
+    ///
+    /// # Errors
+    /// When the two are the same split.
+    pub fn set_splits(&mut self, train: Option<Split>, val: Option<Split>) -> Result<(), String> {
+        let (train, val) = (
+            train.unwrap_or(self.train_split),
+            val.unwrap_or(self.val_split),
+        );
+        splits_differ(train, val)?;
+        (self.train_split, self.val_split) = (train, val);
+        Ok(())
+    }
+
     /// Checks the ranges; `Err((key, message))`.
     fn validate(&self) -> Result<(), (String, String)> {
         let err = |k: &str, m: String| Err((k.to_owned(), m));
@@ -501,6 +534,7 @@ impl TrainConfig {
             return err("batch_size", "must be at least 1".into());
         }
         workers_fit(self.workers, self.batch_size).or_else(|m| err("workers", m))?;
+        splits_differ(self.train_split, self.val_split).or_else(|m| err("val_split", m))?;
         let backbone_lr = self.optimizer.backbone_lr;
         if !(backbone_lr.is_finite() && backbone_lr >= 0.0) {
             return err(
@@ -571,6 +605,9 @@ impl TrainConfig {
             "eval_every": self.eval_every,
             "checkpoint_every": self.checkpoint_every,
             "eval_limit": self.eval_limit,
+            "device": self.device,
+            "train_split": self.train_split,
+            "val_split": self.val_split,
             "pretrained": self.pretrained.as_ref().map_or("none".to_owned(), |p| p.display().to_string()),
             "init": self.init.as_ref().map(|p| p.display().to_string()),
             "model": {"full": model},
@@ -599,6 +636,18 @@ fn workers_fit(workers: usize, batch_size: usize) -> Result<(), String> {
         Err(format!(
             "must be from 1 to batch_size ({batch_size}), got {workers}"
         ))
+    }
+}
+
+/// Whether the val split is another than the train split.
+fn splits_differ(train: Split, val: Split) -> Result<(), String> {
+    if train == val {
+        Err(format!(
+            "is the train split ({}): validation would score the samples trained on",
+            train.name()
+        ))
+    } else {
+        Ok(())
     }
 }
 
@@ -874,6 +923,39 @@ mod tests {
             e.to_string().contains("model.backbone") && e.to_string().contains("xception65"),
             "{e}"
         );
+    }
+
+    /// `device`, `train_split` and `val_split`: defaults, values, the resolved JSON read
+    /// back, and the command line's overrides checked as the keys are.
+    #[test]
+    fn device_and_splits() {
+        let c = parse(MINIMAL).expect("valid");
+        assert_eq!(
+            (c.device, c.train_split, c.val_split),
+            (DeviceSpec::Auto, Split::Train, Split::Val)
+        );
+        let mut c = parse(&format!(
+            "device = \"cuda:2\"\ntrain_split = \"unassigned\"\n{MINIMAL}"
+        ))
+        .expect("valid");
+        assert_eq!(
+            (c.device, c.train_split, c.val_split),
+            (DeviceSpec::Cuda(2), Split::Unassigned, Split::Val)
+        );
+        let dir = tempfile::tempdir().expect("tmp");
+        let p = dir.path().join("train.json");
+        std::fs::write(&p, c.to_json()).expect("write");
+        let back = TrainConfig::load(&p).expect("reads back");
+        assert_eq!(
+            (back.device, back.train_split),
+            (DeviceSpec::Cuda(2), Split::Unassigned)
+        );
+        assert!(c.set_splits(None, Some(Split::Unassigned)).is_err());
+        c.set_splits(Some(Split::Val), Some(Split::Train))
+            .expect("swapped");
+        assert_eq!((c.train_split, c.val_split), (Split::Val, Split::Train));
+        let e = parse(&format!("val_split = \"test\"\n{MINIMAL}")).expect_err("bad");
+        assert!(e.to_string().contains("val_split"), "{e}");
     }
 
     #[test]

@@ -60,8 +60,8 @@ use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 use data::dataset::Dataset;
 use geom::{BevBox, Mask, Roi};
-use model::Stsu;
 use model::refine::{RefineConfig, RefineInput, RefineNet};
+use model::{DeviceSpec, Stsu};
 use scene::{ClassList, Scene};
 use serde::{Deserialize, Serialize};
 
@@ -136,6 +136,7 @@ pub enum RefineError {
 /// coords = true            # coordinate channels (reference: yes)
 /// box_shortcut = true      # the full-resolution box path (ours)
 /// min_score = 0.3          # boxes rendered from this object score
+/// device = "auto"          # cpu | wgpu | cuda | cuda:N (model::device; train --device)
 /// [class_weights]          # by class name; background = the last class; absent: 1
 /// car = 3.0
 /// [optimizer]              # lr, weight_decay, clip_norm, betas, epsilon
@@ -171,6 +172,8 @@ pub struct RefineTrainConfig {
     pub optimizer: OptimizerConfig,
     /// The data loader.
     pub loader: LoaderConfig,
+    /// Where the stage trains (see [`model::device`]).
+    pub device: DeviceSpec,
 }
 
 impl Default for RefineTrainConfig {
@@ -189,6 +192,7 @@ impl Default for RefineTrainConfig {
             eval_limit: 100,
             optimizer: OptimizerConfig::default(),
             loader: LoaderConfig::default(),
+            device: DeviceSpec::Auto,
         }
     }
 }
@@ -499,7 +503,7 @@ pub fn train_refine(
     };
     let (train_idx, settings) = train_split(&main_cfg, &ds, data_dir)?;
 
-    let device = Device::default();
+    let device = cfg.device.device().map_err(TrainError::from)?;
     let ad = device.clone().autodiff();
     let checkpoint = run_dir.join(&cfg.checkpoint);
     let (main, model_cfg) = model::checkpoint::load(&checkpoint, &device)?;
@@ -542,6 +546,7 @@ pub fn train_refine(
     };
 
     let first = state.step;
+    run.log(crate::trainer::start_record(first, cfg.device, &device));
     let mut loader = Loader::start(ds.clone(), Arc::new(train_idx), settings, first, cfg.steps);
     let (t_run, mut last_flush) = (Instant::now(), Instant::now());
     let (mut samples, mut last_loss) = (0u64, None);
@@ -604,7 +609,7 @@ pub fn train_refine(
     }
     let samples_per_s = samples as f64 / t_run.elapsed().as_secs_f64().max(1e-9);
     let val: Vec<usize> = (0..ds.samples.len())
-        .filter(|&i| ds.samples[i].split == data::dataset::Split::Val)
+        .filter(|&i| ds.samples[i].split == main_cfg.val_split)
         .take(cfg.eval_limit)
         .collect();
     let eval = if val.is_empty() {

@@ -36,6 +36,9 @@ pub enum TrainError {
     /// The dataset cannot be opened.
     #[error(transparent)]
     Data(#[from] data::dataset::DataError),
+    /// The config's device cannot be opened by this build.
+    #[error(transparent)]
+    Device(#[from] model::DeviceError),
     /// The dataset does not fit the model.
     #[error("{}: {message}", path.display())]
     Mismatch {
@@ -274,18 +277,22 @@ struct ValSet {
 }
 
 impl ValSet {
-    fn load(ds: &Dataset, limit: usize, input_size: [usize; 2]) -> Result<Self, TrainError> {
+    fn load(ds: &Dataset, cfg: &TrainConfig, input_size: [usize; 2]) -> Result<Self, TrainError> {
         let mut v = ValSet {
             pixels: Vec::new(),
             cameras: Vec::new(),
             gt: Vec::new(),
             masks: Vec::new(),
         };
-        let limit = if limit == 0 { usize::MAX } else { limit };
+        let limit = if cfg.eval_limit == 0 {
+            usize::MAX
+        } else {
+            cfg.eval_limit
+        };
         for r in ds
             .samples
             .iter()
-            .filter(|r| r.split == Split::Val)
+            .filter(|r| r.split == cfg.val_split)
             .take(limit)
         {
             let s = prepare_sample(ds, r, input_size, 0.0)?;
@@ -334,10 +341,14 @@ pub fn train_split(
         )));
     }
     let train_idx: Vec<usize> = (0..ds.samples.len())
-        .filter(|&i| ds.samples[i].split == Split::Train)
+        .filter(|&i| ds.samples[i].split == cfg.train_split)
         .collect();
     if train_idx.is_empty() {
-        return Err(mismatch("no samples in the train split".into()));
+        return Err(mismatch(format!(
+            "no samples in the {} split (the dataset's splits: {}); choose the samples to train on with train_split in the config or --train-split",
+            cfg.train_split.name(),
+            split_counts(ds)
+        )));
     }
     let settings = LoaderSettings {
         input_size: cfg.model.input_size,
@@ -350,6 +361,38 @@ pub fn train_split(
         num_control,
     };
     Ok((train_idx, settings))
+}
+
+/// The log line of a run's start or resume: `{"kind": "start", "step", "device" (as
+/// configured), "backend" (what it opened, [`model::device::describe`])}`.
+pub(crate) fn start_record(step: u64, spec: model::DeviceSpec, device: &Device) -> String {
+    serde_json::json!({
+        "kind": "start",
+        "step": step,
+        "device": spec,
+        "backend": model::device::describe(device),
+    })
+    .to_string()
+}
+
+/// `train 120, val 30`: how many samples each split of `ds` holds (the empty ones left out).
+fn split_counts(ds: &Dataset) -> String {
+    let counts: Vec<String> = [Split::Train, Split::Val, Split::Unassigned]
+        .into_iter()
+        .map(|split| {
+            (
+                split,
+                ds.samples.iter().filter(|r| r.split == split).count(),
+            )
+        })
+        .filter(|&(_, n)| n > 0)
+        .map(|(split, n)| format!("{} {n}", split.name()))
+        .collect();
+    if counts.is_empty() {
+        "none".into()
+    } else {
+        counts.join(", ")
+    }
 }
 
 /// Trains `cfg` on the dataset in `data_dir` into `opts.run_dir` (see the module doc).
@@ -370,7 +413,7 @@ pub fn train(
     let total = cfg.duration.steps(train_idx.len(), cfg.batch_size);
 
     let mut run = RunDir::open(&opts.run_dir, opts.resume)?;
-    let device = Device::default();
+    let device = cfg.device.device()?;
     let ad = device.clone().autodiff();
     let mut optim = optimizer(&cfg.optimizer);
     let (mut model, mut state) = if opts.resume {
@@ -414,9 +457,10 @@ pub fn train(
 
     let stepper = Stepper::new(cfg, ad.clone(), total)?;
     // Validation runs every `eval_every` steps and at the end, when there is a val split.
-    let val =
-        Some(ValSet::load(&ds, cfg.eval_limit, cfg.model.input_size)?).filter(|v| !v.gt.is_empty());
+    let val = Some(ValSet::load(&ds, cfg, cfg.model.input_size)?).filter(|v| !v.gt.is_empty());
     let first = state.step;
+    // Which device this piece of the run trains on (a resumed run may move).
+    run.log(start_record(first, cfg.device, &device));
     observer.start(first, total);
     let mut loader = Loader::start(ds.clone(), Arc::new(train_idx), settings, first, total);
     let mut last_loss = None;
@@ -462,7 +506,7 @@ pub fn train(
         let done = state.step == total;
         let eval_now = done || (cfg.eval_every > 0 && state.step % cfg.eval_every == 0);
         if let (true, Some(v)) = (eval_now, &val) {
-            let rec = evaluate(&model, cfg, v, &mut state)?;
+            let rec = evaluate(&model, cfg, v, &device, &mut state)?;
             run.log(serde_json::to_string(&rec).unwrap_or_default());
             if rec.best {
                 run.save_checkpoint(BEST, &model, &cfg.model, None, &state)?;
@@ -723,6 +767,7 @@ fn evaluate(
     model: &Stsu,
     cfg: &TrainConfig,
     val: &ValSet,
+    device: &Device,
     state: &mut TrainState,
 ) -> Result<EvalRecord, TrainError> {
     let t0 = Instant::now();
@@ -733,7 +778,6 @@ fn evaluate(
         .model
         .postprocess()
         .map_err(|e| eval_err(e.to_string()))?;
-    let device = Device::default();
     let [h, w] = cfg.model.input_size;
     let mut pred = Vec::with_capacity(val.gt.len());
     let n = val.gt.len();
@@ -742,7 +786,7 @@ fn evaluate(
         let end = (start + cfg.batch_size).min(n);
         let pixels: Vec<f32> = val.pixels[start..end].concat();
         let images =
-            Tensor::<4>::from_data(TensorData::new(pixels, [end - start, 3, h, w]), &device);
+            Tensor::<4>::from_data(TensorData::new(pixels, [end - start, 3, h, w]), device);
         let out = net.forward(model::StsuInput::new(images, &val.cameras[start..end]));
         let tokens: Vec<&str> = val.gt[start..end]
             .iter()

@@ -3,6 +3,9 @@
 
 mod common;
 mod criterion;
+// burn's wgpu backend against flex: `cargo test -p train --features wgpu` (scripts/cubecl-tests.sh).
+#[cfg(feature = "wgpu")]
+mod cubecl;
 mod matcher;
 mod refine;
 mod trainer;

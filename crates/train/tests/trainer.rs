@@ -6,7 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::common::{named_float_tensors, named_gradients, synth};
+use crate::common::{
+    named_float_tensors, named_gradients, paired_gradients, scale_and_error, synth,
+};
 use burn::prelude::*;
 use train::config::{Duration, TrainConfig};
 use train::trainer::{Silent, Stepper, TrainError, TrainOptions, train, train_split};
@@ -340,21 +342,11 @@ fn two_workers_give_the_one_pass_gradient() {
             "{name}: {a} vs {b}"
         );
     }
-    let (g1, g2) = (
-        named_gradients(&net, &grads_one),
-        named_gradients(&net, &grads_two),
-    );
-    assert!(g1.len() > 20, "{} parameters with gradients", g1.len());
-    assert_eq!(
-        g1.iter().map(|g| &g.0).collect::<Vec<_>>(),
-        g2.iter().map(|g| &g.0).collect::<Vec<_>>(),
-        "the same parameters have gradients"
-    );
-    for ((path, a), (_, b)) in g1.iter().zip(&g2) {
+    let pairs = paired_gradients(&net, &grads_one, &net, &grads_two);
+    for (path, a, b) in &pairs {
         // Relative to the tensor's largest entry; some are all but zero (the first decoder
         // layer's self-attention query weights: ~1e-6).
-        let scale = a.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let worst = a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+        let (scale, worst) = scale_and_error(a, b);
         assert!(
             worst <= 1e-4 * scale + 1e-8,
             "{path}: off by {worst} (largest {scale})"
@@ -362,7 +354,11 @@ fn two_workers_give_the_one_pass_gradient() {
     }
     // The same workers again give the same gradients bit for bit (no dropout here).
     let (_, again) = two.gradients(&net, &batch);
-    assert_eq!(named_gradients(&net, &again), g2);
+    let again: Vec<Vec<f32>> = named_gradients(&net, &again)
+        .into_iter()
+        .map(|g| g.1)
+        .collect();
+    assert_eq!(again, pairs.into_iter().map(|p| p.2).collect::<Vec<_>>());
 }
 
 #[test]

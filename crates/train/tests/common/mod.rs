@@ -59,6 +59,38 @@ pub fn named_gradients<M: burn::module::Module>(
     named_floats(net, Some(grads))
 }
 
+/// The gradients of two copies of one network (`a` with `ga`, `b` with `gb`: another pass,
+/// device or sharding), paired by parameter path: `(path, a's, b's)`. Asserts that the
+/// same parameters, more than 20, have one.
+#[allow(dead_code)] // each test crate compiles this module
+pub fn paired_gradients<M: burn::module::Module>(
+    a: &M,
+    ga: &burn::optim::GradientsParams,
+    b: &M,
+    gb: &burn::optim::GradientsParams,
+) -> Vec<(String, Vec<f32>, Vec<f32>)> {
+    let (x, y) = (named_gradients(a, ga), named_gradients(b, gb));
+    assert!(x.len() > 20, "{} parameters with gradients", x.len());
+    assert_eq!(
+        x.iter().map(|g| &g.0).collect::<Vec<_>>(),
+        y.iter().map(|g| &g.0).collect::<Vec<_>>(),
+        "the same parameters have gradients"
+    );
+    x.into_iter()
+        .zip(y)
+        .map(|((path, u), (_, v))| (path, u, v))
+        .collect()
+}
+
+/// The largest entry of `a` in absolute value, and how far `b` is from `a` at most.
+#[allow(dead_code)] // each test crate compiles this module
+pub fn scale_and_error(a: &[f32], b: &[f32]) -> (f32, f32) {
+    assert_eq!(a.len(), b.len());
+    let scale = a.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let worst = a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+    (scale, worst)
+}
+
 /// The float tensors of `net`, or with `grads` their gradients, by parameter path.
 fn named_floats<M: burn::module::Module>(
     net: &M,
