@@ -3,10 +3,10 @@
 # wgpu backend, whose kernels are cubecl's (the CUDA backend's too), on Mesa's software
 # Vulkan (llvmpipe) on the CPU, against the flex CPU backend (crates/train/tests/cubecl.rs,
 # crates/cli/tests/cubecl_cli.rs), in the `cubecl` profile (its own target directory).
-# .ci/run runs this after the main tests. The `cuda` feature is not built here: burn's CUDA
-# backend needs no CUDA toolkit to build (cudarc loads the driver at run time), but its
-# cubecl-llvm downloads an LLVM bundle (tracel-llvm 23.1.0-4, from GitHub) at build time,
-# which this project's machines cannot reach.
+# Not in .ci/run yet: its own build of burn takes longer than CI allows. The `cuda` feature
+# is not built here: burn's CUDA backend needs no CUDA toolkit to build (cudarc loads the
+# driver at run time), but its cubecl-llvm downloads an LLVM bundle (tracel-llvm 23.1.0-4,
+# from GitHub) at build time, which this project's machines cannot reach.
 #
 #   scripts/cubecl-tests.sh            # needs libvulkan1 + mesa-vulkan-drivers (Debian)
 #   scripts/cubecl-tests.sh --install  # installs them first (apt-get, as root)

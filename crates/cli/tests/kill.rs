@@ -567,6 +567,11 @@ fn check_run(dir: &Path, reference: &BTreeMap<PathBuf, Vec<u8>>, context: &str) 
     let mut steps = 0;
     if let Some(bytes) = files.get(Path::new(train::run::LOG_FILE)) {
         for (key, line) in log_lines(bytes, context) {
+            // Each resume logs its own start line (the device it opened), which the
+            // uninterrupted run has only at step 0.
+            if key.0 == "start" && key.1 > 0 {
+                continue;
+            }
             assert!(
                 want.get(&key) == Some(&line),
                 "{context}: log line {key:?} differs from the uninterrupted run's"
@@ -629,8 +634,12 @@ fn same_run(dir: &Path, reference_dir: &Path, context: &str) {
             "{context}: the weights of {name} differ from the uninterrupted run's"
         );
     }
-    let log =
-        |f: &BTreeMap<PathBuf, Vec<u8>>| log_lines(&f[Path::new(train::run::LOG_FILE)], context);
+    // Up to the start lines of the resumes (see check_run).
+    let log = |f: &BTreeMap<PathBuf, Vec<u8>>| {
+        let mut lines = log_lines(&f[Path::new(train::run::LOG_FILE)], context);
+        lines.retain(|((kind, step), _)| kind != "start" || *step == 0);
+        lines
+    };
     assert!(log(&files) == log(&reference), "{context}: the log differs");
 }
 

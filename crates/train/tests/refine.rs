@@ -299,7 +299,8 @@ fn a_few_refine_steps_train_checkpoint_and_leave_the_main_run_alone() {
         assert_eq!(iou.len(), 6);
         assert!(iou.iter().all(|v| (0.0..=1.0).contains(v)), "{iou:?}");
     }
-    assert_eq!(log.lines().count() as u64, cfg.steps + 1);
+    // The start line, one per step, the evaluation.
+    assert_eq!(log.lines().count() as u64, cfg.steps + 2);
     assert!(
         log.lines()
             .last()
