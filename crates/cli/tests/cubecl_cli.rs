@@ -2,7 +2,7 @@
 //! scripts/cubecl-tests.sh): the same scenes as on the CPU, scored. Without a wgpu adapter
 //! the test says SKIPPED (BEVGRAPH_REQUIRE_WGPU=1 or BEVGRAPH_REQUIRE_ALL=1: a failure).
 
-use crate::common::{bevgraph, ok, predict_all_args, s, tiny_checkpoint};
+use crate::common::{bevgraph, eval_all, ok, predict_all_args, s, tiny_checkpoint};
 use scene::ReadOptions;
 
 #[test]
@@ -67,15 +67,7 @@ fn predict_on_wgpu_then_eval() {
             }
         }
     }
-    let eval = ok(bevgraph(&[
-        "eval",
-        "--gt",
-        s(&ds),
-        "--split",
-        "all",
-        "--pred",
-        s(&on_gpu),
-    ]));
+    let eval = ok(eval_all(&ds, &on_gpu, &[]));
     assert!(
         String::from_utf8_lossy(&eval.stdout).contains("M-F"),
         "{}",

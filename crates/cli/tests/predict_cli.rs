@@ -2,7 +2,7 @@
 //! prediction scenes out (scored by `bevgraph eval`), pictures, `--images` with `--camera`,
 //! and errors that name the file.
 
-use crate::common::{bevgraph, ok, predict_all_args, s, tiny_checkpoint};
+use crate::common::{bevgraph, eval_all, ok, predict_all_args, s, tiny_checkpoint};
 use std::path::Path;
 
 use burn::prelude::*;
@@ -20,13 +20,6 @@ fn tiny_refine(dir: &Path, cfg: &RefineConfig) {
 /// `bevgraph predict` of checkpoint `ck` on every sample of the dataset `ds` into `out`.
 fn predict_all(ck: &Path, ds: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     bevgraph(&predict_all_args(ck, ds, out, extra))
-}
-
-/// `bevgraph eval` of the predictions `pred` against every sample of the dataset `ds`.
-fn eval_all(ds: &Path, pred: &Path, extra: &[&str]) -> std::process::Output {
-    let mut args = vec!["eval", "--gt", s(ds), "--split", "all", "--pred", s(pred)];
-    args.extend_from_slice(extra);
-    bevgraph(&args)
 }
 
 /// A 2-sample synthetic dataset in `dir`.

@@ -11,7 +11,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::common::{bevgraph, ok, s};
+use crate::common::{bevgraph, eval_all, ok, predict_all_args, s};
 use crate::nuscenes_common::{build_root, frame_dir};
 use data::nuscenes::{NuScenesOptions, NuScenesSource};
 use data::prepare::{PrepareOptions, run_prepare};
@@ -95,34 +95,21 @@ fn the_demo_model_on_the_real_nuscenes_frame() {
         .unwrap_or_else(|| testkit::repo_root().join("models/demo"));
     let pred = out.join("pred.jsonl");
     let report_dir = out.join("report");
-    ok(bevgraph(&[
-        "predict",
-        "--checkpoint",
-        s(&checkpoint),
-        "--dataset",
-        s(&ds),
-        "--split",
-        "all",
-        "--out",
-        s(&pred),
-    ]));
+    ok(bevgraph(&predict_all_args(&checkpoint, &ds, &pred, &[])));
     let json = out.join("eval.json");
-    ok(bevgraph(&[
-        "eval",
-        "--gt",
-        s(&ds),
-        "--split",
-        "all",
-        "--pred",
-        s(&pred),
-        // Without GT lanes the reference protocol skips a sample, objects and all.
-        "--empty-gt",
-        "count",
-        "--json",
-        s(&json),
-        "--report",
-        s(&report_dir),
-    ]));
+    ok(eval_all(
+        &ds,
+        &pred,
+        &[
+            // Without GT lanes the reference protocol skips a sample, objects and all.
+            "--empty-gt",
+            "count",
+            "--json",
+            s(&json),
+            "--report",
+            s(&report_dir),
+        ],
+    ));
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("eval json")).expect("json");
     let got = scores(&report);

@@ -57,16 +57,32 @@ pub enum DeviceError {
 }
 
 impl DeviceSpec {
-    /// The burn device; nothing is opened until the first tensor is made on it.
+    /// The burn device. wgpu's adapter is opened here (once per process); the other
+    /// backends open at the first tensor made on them.
     ///
     /// # Errors
-    /// [`DeviceError::NotBuilt`] when this build lacks the backend.
+    /// [`DeviceError::NotBuilt`] when this build lacks the backend,
+    /// [`DeviceError::Unavailable`] when wgpu finds no adapter.
     pub fn device(self) -> Result<Device, DeviceError> {
         match self {
             DeviceSpec::Auto => Ok(Device::default()),
             DeviceSpec::Cpu => Ok(Device::flex()),
             DeviceSpec::Wgpu => wgpu(),
             DeviceSpec::Cuda(index) => cuda(index),
+        }
+    }
+
+    /// The `BURN_DEVICE` name of this device's backend (`None` for `auto`). burn makes some
+    /// tensors on its default device (`Device::default()`, which `BURN_DEVICE` overrides)
+    /// before moving them where they belong, a loaded optimizer state among them: a process
+    /// that trains on another device than its build's default sets it (`bevgraph train
+    /// --resume` does), so that a CUDA build resumes on the CPU of a machine without CUDA.
+    pub fn burn_device_name(self) -> Option<&'static str> {
+        match self {
+            DeviceSpec::Auto => None,
+            DeviceSpec::Cpu => Some("flex"),
+            DeviceSpec::Wgpu => Some("wgpu"),
+            DeviceSpec::Cuda(_) => Some("cuda"),
         }
     }
 }
@@ -113,22 +129,6 @@ fn cuda(index: usize) -> Result<Device, DeviceError> {
         spec: DeviceSpec::Cuda(index),
         feature: "cuda",
     })
-}
-
-impl DeviceSpec {
-    /// The `BURN_DEVICE` name of this device's backend (`None` for `auto`). burn makes some
-    /// tensors on its default device (`Device::default()`, which `BURN_DEVICE` overrides)
-    /// before moving them where they belong, a loaded optimizer state among them: a process
-    /// that trains on another device than its build's default sets it (`bevgraph train
-    /// --resume` does), so that a CUDA build resumes on the CPU of a machine without CUDA.
-    pub fn burn_device_name(self) -> Option<&'static str> {
-        match self {
-            DeviceSpec::Auto => None,
-            DeviceSpec::Cpu => Some("flex"),
-            DeviceSpec::Wgpu => Some("wgpu"),
-            DeviceSpec::Cuda(_) => Some("cuda"),
-        }
-    }
 }
 
 /// What `device` is, for `train.json` and the benchmarks' records: the backend as burn names

@@ -277,7 +277,9 @@ struct ValSet {
 }
 
 impl ValSet {
-    fn load(ds: &Dataset, cfg: &TrainConfig, input_size: [usize; 2]) -> Result<Self, TrainError> {
+    /// At most `cfg.eval_limit` samples (0: all) of `cfg.val_split`, at the model's input
+    /// size.
+    fn load(ds: &Dataset, cfg: &TrainConfig) -> Result<Self, TrainError> {
         let mut v = ValSet {
             pixels: Vec::new(),
             cameras: Vec::new(),
@@ -295,7 +297,7 @@ impl ValSet {
             .filter(|r| r.split == cfg.val_split)
             .take(limit)
         {
-            let s = prepare_sample(ds, r, input_size, 0.0)?;
+            let s = prepare_sample(ds, r, cfg.model.input_size, 0.0)?;
             v.pixels.push(s.pixels);
             v.cameras.push(s.camera);
             v.masks.push(ds.load_mask(r)?);
@@ -457,7 +459,7 @@ pub fn train(
 
     let stepper = Stepper::new(cfg, ad.clone(), total)?;
     // Validation runs every `eval_every` steps and at the end, when there is a val split.
-    let val = Some(ValSet::load(&ds, cfg, cfg.model.input_size)?).filter(|v| !v.gt.is_empty());
+    let val = Some(ValSet::load(&ds, cfg)?).filter(|v| !v.gt.is_empty());
     let first = state.step;
     // Which device this piece of the run trains on (a resumed run may move).
     run.log(start_record(first, cfg.device, &device));

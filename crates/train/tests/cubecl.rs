@@ -9,14 +9,14 @@
 //! reductions), so float32 results differ in their last bits and grow through the layers;
 //! everything is compared relative to the tensor's largest entry.
 
-use std::path::Path;
-
-use crate::common::{paired_gradients, scale_and_error, synth};
+use crate::common::{
+    log_lines, opts, overfit_config, paired_gradients, scale_and_error, synth, tiny_config,
+    without_randomness,
+};
 use burn::prelude::*;
 use model::{DeviceSpec, StsuOutput};
 use testkit::Tool;
-use train::config::{Duration, TrainConfig};
-use train::trainer::{Silent, Stepper, TrainOptions, train, train_split};
+use train::trainer::{Silent, Stepper, train, train_split};
 
 /// The wgpu device, or `None` after a SKIPPED line when this machine has no adapter.
 fn wgpu(test: &str) -> Option<Device> {
@@ -33,20 +33,6 @@ fn wgpu(test: &str) -> Option<Device> {
             None
         }
     }
-}
-
-/// The synth-tiny preset without dropout or augmentation: both backends compute the same
-/// function.
-fn tiny_config() -> TrainConfig {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/train/synth-tiny.toml"
-    );
-    let mut cfg = TrainConfig::load(Path::new(path)).expect("synth-tiny preset");
-    cfg.augment.probability = 0.0;
-    cfg.model.transformer.dropout = 0.0;
-    cfg.model.head.aspp.dropout = 0.0;
-    cfg
 }
 
 /// `b`'s outputs equal `a`'s within `rel` of each output's largest entry.
@@ -73,7 +59,7 @@ fn forward_on_wgpu_equals_flex() {
     };
     let tmp = tempfile::tempdir().expect("tmp");
     synth(tmp.path(), 4, 5);
-    let cfg = tiny_config();
+    let cfg = without_randomness(tiny_config());
     let ds = data::dataset::Dataset::open(tmp.path()).expect("dataset");
     let (train_idx, mut settings) = train_split(&cfg, &ds, tmp.path()).expect("split");
     settings.batch_size = 2;
@@ -94,7 +80,7 @@ fn gradients_on_wgpu_equal_flex() {
     };
     let tmp = tempfile::tempdir().expect("tmp");
     synth(tmp.path(), 4, 6);
-    let mut cfg = tiny_config();
+    let mut cfg = without_randomness(tiny_config());
     cfg.batch_size = 3;
     let ds = data::dataset::Dataset::open(tmp.path()).expect("dataset");
     let (train_idx, settings) = train_split(&cfg, &ds, tmp.path()).expect("split");
@@ -170,27 +156,11 @@ fn trains_on_wgpu_and_the_checkpoint_loads_on_the_cpu() {
     let tmp = tempfile::tempdir().expect("tmp");
     let data = tmp.path().join("data");
     synth(&data, 4, 3); // 3 train samples
-    let mut cfg = tiny_config();
+    let mut cfg = overfit_config(20);
     cfg.device = DeviceSpec::Wgpu;
-    cfg.batch_size = 3;
-    cfg.duration = Duration::Steps(20);
-    cfg.optimizer.lr = 2e-3;
-    cfg.optimizer.backbone_lr = 2e-3;
-    cfg.schedule = train::schedule::ScheduleConfig::default();
-    cfg.eval_every = 0;
-    cfg.checkpoint_every = 0;
     let run = tmp.path().join("run");
-    let opts = TrainOptions {
-        run_dir: run.clone(),
-        resume: false,
-        stop_at: None,
-    };
-    train(&cfg, &data, &opts, &mut Silent).expect("trains on wgpu");
-    let log: Vec<serde_json::Value> = std::fs::read_to_string(run.join("log.jsonl"))
-        .expect("log")
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("json line"))
-        .collect();
+    train(&cfg, &data, &opts(&run, false), &mut Silent).expect("trains on wgpu");
+    let log = log_lines(&run);
     let start = log
         .iter()
         .find(|l| l["kind"] == "start")

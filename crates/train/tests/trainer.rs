@@ -7,27 +7,12 @@
 use std::path::{Path, PathBuf};
 
 use crate::common::{
-    named_float_tensors, named_gradients, paired_gradients, scale_and_error, synth,
+    log_lines, named_float_tensors, named_gradients, opts, overfit_config, paired_gradients,
+    scale_and_error, synth, tiny_config, without_randomness,
 };
 use burn::prelude::*;
 use train::config::{Duration, TrainConfig};
 use train::trainer::{Silent, Stepper, TrainError, TrainOptions, train, train_split};
-
-fn tiny_config() -> TrainConfig {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/train/synth-tiny.toml"
-    );
-    TrainConfig::load(Path::new(path)).expect("synth-tiny preset")
-}
-
-fn opts(run: &Path, resume: bool) -> TrainOptions {
-    TrainOptions {
-        run_dir: run.to_path_buf(),
-        resume,
-        stop_at: None,
-    }
-}
 
 /// Every float tensor of a checkpoint (parameters and batch-norm running statistics).
 fn weights(dir: &Path) -> Vec<Vec<f32>> {
@@ -38,14 +23,6 @@ fn weights(dir: &Path) -> Vec<Vec<f32>> {
 fn named_weights(dir: &Path) -> Vec<(String, Vec<f32>)> {
     let (net, _) = model::checkpoint::load(dir, &Device::flex()).expect("checkpoint loads");
     named_float_tensors(&net)
-}
-
-fn log_lines(run: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(run.join("log.jsonl"))
-        .expect("log")
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("json line"))
-        .collect()
 }
 
 struct Data {
@@ -217,17 +194,7 @@ fn overfits_one_small_batch() {
     let _serial = serial();
     let data = dataset(4); // 3 train samples
     let tmp = tempfile::tempdir().expect("tmp");
-    let mut cfg = tiny_config();
-    cfg.batch_size = 3;
-    cfg.duration = Duration::Steps(150);
-    cfg.augment.probability = 0.0;
-    cfg.model.transformer.dropout = 0.0;
-    cfg.model.head.aspp.dropout = 0.0;
-    cfg.optimizer.lr = 2e-3;
-    cfg.optimizer.backbone_lr = 2e-3;
-    cfg.schedule = train::schedule::ScheduleConfig::default();
-    cfg.eval_every = 0;
-    cfg.checkpoint_every = 0;
+    let cfg = overfit_config(150);
     let run = tmp.path().join("run");
     train(&cfg, &data.dir, &opts(&run, false), &mut Silent).expect("trains");
     let losses: Vec<(f64, f64)> = log_lines(&run)
@@ -306,11 +273,8 @@ fn frozen_backbone_layers_keep_their_weights_through_a_resume() {
 fn two_workers_give_the_one_pass_gradient() {
     let _serial = serial();
     let data = dataset(12); // 9 train samples
-    let mut cfg = tiny_config();
+    let mut cfg = without_randomness(tiny_config());
     cfg.batch_size = 5; // shards of 3 and 2 samples
-    cfg.augment.probability = 0.0;
-    cfg.model.transformer.dropout = 0.0;
-    cfg.model.head.aspp.dropout = 0.0;
     let ds = data::dataset::Dataset::open(&data.dir).expect("dataset");
     let (train_idx, settings) = train_split(&cfg, &ds, &data.dir).expect("split");
     let batch = train::loader::build_batch(&ds, &train_idx, &settings, 0).expect("batch");

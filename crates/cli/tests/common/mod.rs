@@ -54,6 +54,14 @@ pub fn predict_all_args<'a>(
     args
 }
 
+/// `bevgraph eval` of the predictions `pred` against every sample of the dataset `ds`,
+/// followed by `extra`.
+pub fn eval_all(ds: &Path, pred: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["eval", "--gt", s(ds), "--split", "all", "--pred", s(pred)];
+    args.extend_from_slice(extra);
+    bevgraph(&args)
+}
+
 /// A tiny-preset checkpoint (random weights, seeded) in `dir`.
 pub fn tiny_checkpoint(dir: &Path) {
     tiny_checkpoint_seeded(dir, 3);

@@ -8,6 +8,58 @@ use data::render::{RenderConfig, encode_jpeg, render};
 use data::worldgen::{WorldConfig, generate_world, sample_rng};
 use geom::{Parametrisation, Roi};
 use scene::ClassList;
+use train::config::{Duration, TrainConfig};
+use train::trainer::TrainOptions;
+
+/// The synth-tiny preset (`configs/train/synth-tiny.toml`).
+pub fn tiny_config() -> TrainConfig {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/train/synth-tiny.toml"
+    );
+    TrainConfig::load(Path::new(path)).expect("synth-tiny preset")
+}
+
+/// `cfg` without randomness in its steps: no augmentation, no dropout.
+pub fn without_randomness(mut cfg: TrainConfig) -> TrainConfig {
+    cfg.augment.probability = 0.0;
+    cfg.model.transformer.dropout = 0.0;
+    cfg.model.head.aspp.dropout = 0.0;
+    cfg
+}
+
+/// The synth-tiny preset set up to fit one batch of 3 in `steps` steps: no randomness, a
+/// constant learning rate of 2e-3 for the whole network, no validation, one checkpoint at
+/// the end.
+pub fn overfit_config(steps: u64) -> TrainConfig {
+    let mut cfg = without_randomness(tiny_config());
+    cfg.batch_size = 3;
+    cfg.duration = Duration::Steps(steps);
+    cfg.optimizer.lr = 2e-3;
+    cfg.optimizer.backbone_lr = 2e-3;
+    cfg.schedule = train::schedule::ScheduleConfig::default();
+    cfg.eval_every = 0;
+    cfg.checkpoint_every = 0;
+    cfg
+}
+
+/// The options of a run in `run` (continued from `RUN/last` with `resume`), to its end.
+pub fn opts(run: &Path, resume: bool) -> TrainOptions {
+    TrainOptions {
+        run_dir: run.to_path_buf(),
+        resume,
+        stop_at: None,
+    }
+}
+
+/// The lines of `RUN/log.jsonl`.
+pub fn log_lines(run: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.join("log.jsonl"))
+        .expect("log")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json line"))
+        .collect()
+}
 
 /// Writes a synthetic dataset of `n` samples (200 x 112 images, a quarter val) into `dir`.
 pub fn synth(dir: &Path, n: usize, seed: u64) {
