@@ -31,9 +31,9 @@ Commands (run `bench/setup.sh` first for a Python with torch, numpy and safetens
                              (matching with scipy, the set criterion, backward, clipping, AdamW)
                              on each batch and reports the median step time after W steps
   flops DIR [--json FILE]    counts the floating-point operations of the forward pass on
-                             io.safetensors's input, and of forward + backward in training
-                             mode (torch.utils.flop_counter: matrix products and
-                             convolutions, 2 per multiply-add)
+                             io.safetensors's input, and of forward + backward
+                             (torch.utils.flop_counter: matrix products and convolutions,
+                             2 per multiply-add)
   torchvision-resnet OUT     writes OUT/resnet.pth, a torchvision-layout ResNet state dict
         [--block basic|bottleneck] [--layers 1,1,1,1] [--width 8] [--seed 0]
                              (conv1, bn1, layer1.0.conv1, ..., downsample.0/1, fc), and
@@ -694,7 +694,9 @@ def cmd_flops(a):
     args = inputs_of(io)
     with torch.inference_mode(), FlopCounterMode(display=False) as fwd:
         net(*args)
-    net.train()
+    # Backward in eval mode: a training-mode batch norm refuses a batch of one (the ASPP
+    # pooling branch), and the counter counts matrix products and convolutions only, which
+    # the mode does not change.
     with FlopCounterMode(display=False) as both:
         outs = net(*args)
         loss = sum(v.float().sum() for o in outs for t in o.values() for v in t.values() if v is not None)
