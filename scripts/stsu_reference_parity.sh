@@ -16,7 +16,9 @@
 #    `stsu_reference::parity` (crates/cli/tests): every output tensor of bevgraph against
 #    the reference's (and both against the reference network run in float64), `bevgraph
 #    predict`'s scenes keeping the same lanes and objects, and the network exported to
-#    ONNX and run by ONNX Runtime (`predict --engine ort`) giving burn's scenes. Its numbers
+#    ONNX and run by ONNX Runtime (`predict --engine ort`) giving burn's scenes, and the
+#    imported refinement decoder against the reference's refine_obj_seg on the objects each
+#    input keeps (boxes on the same cells, probabilities within float32 rounding). Its numbers
 #    go to OUT/parity.json.
 # 5. With --update-testdata the manifest of the reference state dict (every key, dtype,
 #    shape) and the small numeric fixture (the reference's BEV positional encodings and a

@@ -1,6 +1,7 @@
 //! `bevgraph import stsu`'s reader (`model::import`): the input is a PyTorch checkpoint
 //! file (zip or legacy format), read without running pickled code, its `model` state dict
-//! mapped onto the stsu-reference network's parameters and every mapped tensor read.
+//! mapped onto the stsu-reference network's (and its refinement decoder's) parameters and
+//! every mapped tensor read.
 #![no_main]
 
 use bevgraph_fuzz::{put, scratch};
@@ -14,7 +15,7 @@ fuzz_target!(|data: &[u8]| {
     };
     let keys: Vec<&str> = state.keys().map(String::as_str).collect();
     let p = plan(&keys);
-    for t in &p.targets {
+    for t in p.targets.iter().chain(&p.refine) {
         let tensor = &state[&t.source];
         if target_shape(t.transform, tensor.shape()).is_ok() {
             let _ = std::hint::black_box(tensor.read());

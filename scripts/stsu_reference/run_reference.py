@@ -11,8 +11,8 @@ biases placed so that some lanes, objects and successor pairs pass the threshold
 score at least MARGIN from its threshold), takes one AdamW step so that the optimizer has
 state, and saves the checkpoint exactly as train_tr.py's save_checkpoint does. Then, per
 input, it runs the forward pass and the post-processing of validator_tr.py
-(thresh_and_assoc_estimates, PostProcess, get_selected_estimates, get_selected_objects)
-and writes every output tensor (safetensors; the same network in float64 beside it, to
+(thresh_and_assoc_estimates, PostProcess, get_selected_estimates, get_selected_objects,
+and refine_obj_seg where an object is kept) and writes every output tensor (safetensors; the same network in float64 beside it, to
 show how far float32 rounding alone moves them), the selected lanes and objects (JSON) and
 a small fixture for CI (fixture.json).
 
@@ -45,6 +45,9 @@ LANES_KEPT = 14
 ATTENTION_SHARPENING = 8.0
 HEAD_SPREAD = 10.0
 ASSOC_SPREAD = 40.0
+# The refinement decoder's last convolution: a random decoder's 9 probabilities hardly vary
+# (standard deviation 0.01 per class); spread, they do.
+REFINE_SPREAD = 30.0
 OBJECTS_KEPT = 10
 
 
@@ -206,6 +209,7 @@ def main():
         model.class_embed.layers[-1].weight.mul_(HEAD_SPREAD)
         model.object8_class_net.layers[-1].weight.mul_(HEAD_SPREAD)
         model.association_classifier.layers[-1].weight.mul_(ASSOC_SPREAD)
+        model.coord_refiner.pred2.weight.mul_(REFINE_SPREAD)
         calibrate(model, inputs, F)
 
     ckpt = {
@@ -243,11 +247,17 @@ def main():
                 "object_boxes": out["obj_boxes"].contiguous(),
             }
             tensors["assoc_all"] = all_pairs(model, out["assoc_features"][0], torch)
+            raw = out
             out = model.thresh_and_assoc_estimates(out, thresh=LANE_THRESH)
             sizes = torch.tensor([[800.0, 448.0]])
             base, objects = postprocessors["bbox"](out, sizes, objects=True)
             lanes = vis_tools.get_selected_estimates(base, thresh=LANE_THRESH)[0]
             objs = vis_tools.get_selected_objects(objects, thresh=OBJECT_THRESH)
+            # The refinement net as validator_tr.py runs it: only when an object is kept.
+            if objs["anything_to_feed"]:
+                _, refined = model.refine_obj_seg(raw, objs, calib)
+                tensors["refine_boxes"] = objs["small_rendered_polygons"].float().contiguous()
+                tensors["refine_probs"] = refined.contiguous()
         save_file(tensors, os.path.join(a.out, f"{name}.safetensors"))
         # The same forward pass in float64: how far float32 rounding alone moves the
         # outputs (the reference's own float32 outputs against these).
@@ -256,6 +266,16 @@ def main():
         exact = {k: o64[v].float().contiguous() for k, v in OUTPUT_KEYS.items()}
         with torch.no_grad():
             exact["assoc_all"] = all_pairs(model64, o64["assoc_features"][0], torch).float()
+            if objs["anything_to_feed"]:
+                # Its refine_obj_seg casts with `.float()`: the identity for this call, so
+                # that the float64 network refines the same boxes in float64.
+                to_float = torch.Tensor.float
+                torch.Tensor.float = lambda self, *args, **kwargs: self
+                try:
+                    _, refined64 = model64.refine_obj_seg(o64, objs, calib.double())
+                finally:
+                    torch.Tensor.float = to_float
+                exact["refine_probs"] = refined64.float().contiguous()
         save_file(exact, os.path.join(a.out, f"{name}.f64.safetensors"))
         prob = base[0]["probs"][:, 1].numpy()
         kept = [int(i) for i in np.nonzero(prob > LANE_THRESH)[0]]

@@ -21,7 +21,9 @@ the positional encoding, its eight nuScenes classes and its thresholds. The file
 without running any of its pickled code. Every key is accounted for: a parameter of the
 network with no tensor in the file refuses the import (--allow-partial accepts it and says
 what stays random), keys the network does not have are listed. The refinement decoder
-(coord_refiner) is not imported yet.";
+(coord_refiner), when the file has one, is written beside the network (refine.json +
+refine.bpk in the same directory) with the reference's own inputs, so that `predict` writes
+the refined semantic maps as its validator computes them.";
 
 /// `bevgraph import ...`.
 #[derive(Debug, Subcommand)]
@@ -39,7 +41,8 @@ pub struct StsuArgs {
     /// a bare state dict is accepted too).
     #[arg(value_name = "FILE.pth")]
     pub checkpoint: PathBuf,
-    /// The bevgraph checkpoint directory to write (config.json + model.bpk).
+    /// The bevgraph checkpoint directory to write (config.json + model.bpk, and refine.json
+    /// + refine.bpk for the refinement decoder).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Accept a checkpoint that leaves parameters of the network unset (they stay at their
@@ -59,18 +62,16 @@ fn run_stsu(a: &StsuArgs) -> Result<()> {
     let options = model::import::ImportOptions {
         allow_partial: a.allow_partial,
     };
-    let (net, config, report) = model::import::import_stsu(&a.checkpoint, options, &device)?;
-    model::checkpoint::save(&a.out, &net, &config)
+    let imported = model::import::import_stsu(&a.checkpoint, options, &device)?;
+    let report = &imported.report;
+    model::checkpoint::save(&a.out, &imported.model, &imported.config)
         .with_context(|| format!("writing the checkpoint {}", a.out.display()))?;
     println!(
         "imported {}: {} of the file's {} tensors set {} parameters of the stsu-reference network",
         a.checkpoint.display(),
-        report.file_tensors
-            - report.skipped.len()
-            - report.not_imported.len()
-            - report.unused.len(),
+        report.file_tensors - report.skipped.len() - report.unused.len(),
         report.file_tensors,
-        report.loaded,
+        report.loaded + report.refine_loaded,
     );
     let twins = report
         .skipped
@@ -81,11 +82,31 @@ fn run_stsu(a: &StsuArgs) -> Result<()> {
     println!(
         "skipped: {twins} second copies of backbone tensors (backbone.backbone_net.*), {counters} batch-norm step counters"
     );
-    if !report.not_imported.is_empty() {
-        println!(
-            "not imported: the refinement decoder ({} tensors, coord_refiner.*)",
-            report.not_imported.len()
-        );
+    match &imported.refine {
+        Some((net, cfg)) => {
+            model::refine::save(&a.out, net, cfg).with_context(|| {
+                format!("writing the refinement decoder into {}", a.out.display())
+            })?;
+            println!(
+                "refinement decoder: {} tensors (coord_refiner.*) -> {}",
+                report.refine_loaded,
+                a.out.join(model::refine::CONFIG_FILE).display()
+            );
+        }
+        None => {
+            // A refinement decoder of an earlier import into the same directory would
+            // otherwise be run with this network.
+            for f in [model::refine::CONFIG_FILE, model::refine::WEIGHTS_FILE] {
+                let stale = a.out.join(f);
+                if stale.is_file() {
+                    std::fs::remove_file(&stale)
+                        .with_context(|| format!("removing the stale {}", stale.display()))?;
+                }
+            }
+            println!(
+                "no refinement decoder in the file (no coord_refiner.* keys): predict writes no semantic maps"
+            );
+        }
     }
     for k in &report.unused {
         println!("unused (not the reference network's): {k}");

@@ -62,14 +62,39 @@ fn manifest_maps_onto_every_parameter_once() {
         .count();
     assert_eq!(twins + counters, p.skipped.len());
     assert_eq!(counters, 282, "int64 batch counters");
-    assert!(
-        p.not_imported
-            .iter()
-            .all(|k| k.starts_with("coord_refiner."))
-    );
-    // Every parameter of the preset gets exactly one tensor, of its shape.
+    // Every parameter of the preset and of its refinement decoder gets exactly one tensor,
+    // of its shape.
     let dev = Device::flex();
-    let net = StsuConfig::stsu_reference().init(&dev);
+    let config = StsuConfig::stsu_reference();
+    let net = config.init(&dev);
+    let refiner = model::refine::RefineConfig::stsu_reference(&config).init(&dev);
+    let refine_shapes = parameter_shapes(&refiner);
+    assert_eq!(p.refine.len(), 32, "the refinement decoder's tensors");
+    assert!(
+        p.refine
+            .iter()
+            .all(|t| t.source.starts_with("coord_refiner."))
+    );
+    let mut refine_seen = BTreeMap::new();
+    for t in &p.refine {
+        assert_eq!(
+            refine_shapes.get(&t.path),
+            Some(shapes[t.source.as_str()]),
+            "{} -> {}",
+            t.source,
+            t.path
+        );
+        assert!(
+            refine_seen.insert(t.path.clone(), ()).is_none(),
+            "{} set twice",
+            t.path
+        );
+    }
+    assert_eq!(
+        refine_seen.len(),
+        refine_shapes.len(),
+        "every refinement parameter set"
+    );
     let expected = parameter_shapes(&net);
     let mut seen = BTreeMap::new();
     for t in &p.targets {
@@ -103,14 +128,12 @@ fn manifest_maps_onto_every_parameter_once() {
         3 * (4 + 2 * 4),
         "q, k, v of 4 encoder and 8 decoder attentions"
     );
-    // 56,322,005 parameters in the reference (docs/model.md §4): ours are those less the
+    // 56,322,005 parameters in the reference (docs/model.md §4): the network's and its
     // refinement decoder's.
-    let refine: usize = entries
-        .iter()
-        .filter(|e| e.0.starts_with("coord_refiner."))
-        .map(|e| e.2.iter().product::<usize>())
-        .sum();
-    assert_eq!(model::num_trainable_params(&net), 56_322_005 - refine);
+    assert_eq!(
+        model::num_trainable_params(&net) + model::num_trainable_params(&refiner),
+        56_322_005
+    );
 }
 
 /// A reference-format checkpoint written by PyTorch from `code` (Python that defines `sd`,
@@ -183,6 +206,22 @@ fn bad_checkpoints_are_refused_naming_the_file_and_key() {
     );
     assert!(
         e.contains("[256, 128, 1, 1]") && e.contains("[256, 256, 1, 1]"),
+        "{e}"
+    );
+    // A refinement-decoder tensor of the wrong shape: named, with both shapes.
+    let refiner = torch_file(
+        t,
+        tmp.path(),
+        "refiner.pth",
+        "sd = {'model': {'coord_refiner.convFM.weight': torch.zeros(256, 100, 3, 3)}}",
+    )
+    .expect("torch");
+    let e = import_err(&refiner, &out);
+    assert!(
+        e.contains("refiner.pth")
+            && e.contains("coord_refiner.convFM.weight")
+            && e.contains("[256, 100, 3, 3]")
+            && e.contains("[256, 267, 3, 3]"),
         "{e}"
     );
     // The legacy format (PyTorch < 1.6) is read as well: the same error.
@@ -309,6 +348,8 @@ fn parity() {
     let inputs = std::fs::read_to_string(dir.join("reference/inputs.txt")).expect("inputs.txt");
     let dev = Device::flex();
     let (net, cfg) = model::checkpoint::load(&dir.join("imported"), &dev).expect("checkpoint");
+    let (refiner, refine_cfg) =
+        model::refine::load(&dir.join("imported"), &dev).expect("the imported refinement decoder");
     let [h, w] = cfg.input_size;
     let mut report = serde_json::Map::new();
     let mut worst = 0.0f64;
@@ -384,7 +425,7 @@ fn parity() {
                 left_hand_traffic: left,
             }],
         );
-        let out = net.forward(input);
+        let (out, maps) = net.forward_with_features(input.clone());
         check("lane_logits", &host(out.lanes.logits.clone()));
         check("lane_control", &host(out.lanes.control.clone()));
         let endpoints = out.lanes.endpoints.clone().expect("the endpoint head");
@@ -398,6 +439,72 @@ fn parity() {
         );
         check("object_logits", &host(out.objects.logits.clone()));
         check("object_boxes", &host(out.objects.boxes.clone()));
+        // The refinement decoder as the reference's validator runs it: on the kept objects
+        // rendered at 49 x 50, only when one is kept.
+        let refine_in = model::refine::RefineInput::new(&refine_cfg, &out.objects, &maps, &input);
+        let boxes = host(refine_in.boxes.clone());
+        let probs = host(refiner.probabilities(refine_in));
+        // What the comparison would see with the camera's own height (1.51 m) instead of
+        // the reference's fixed 1.7 m: it must be far outside the bound.
+        let own_height = model::refine::RefineInput::new(
+            &refine_cfg.clone().with_fixed_camera_height(None),
+            &out.objects,
+            &maps,
+            &input,
+        );
+        let own_height = host(refiner.probabilities(own_height));
+        let reference_boxes = get(&st32, "refine_boxes");
+        let mut sensitivity = None;
+        // The box map: the same cells covered, each with the box's probabilities (which
+        // carry the object logits' float32 differences, up to a few 1e-3).
+        let (cells_differing, box_values) = match &reference_boxes {
+            Some(theirs) => {
+                check("refine_probs", &probs);
+                let cells = boxes
+                    .iter()
+                    .zip(theirs)
+                    .filter(|(a, b)| (**a > 0.0) != (**b > 0.0))
+                    .count();
+                let theirs_probs = get(&st32, "refine_probs").expect("refine_probs");
+                let wrong = diff(&own_height, &theirs_probs).0;
+                sensitivity = Some(wrong);
+                assert!(
+                    wrong > 1e-3,
+                    "{name}: the refinement's comparison cannot tell the camera height ({wrong})"
+                );
+                (cells, diff(&boxes, theirs).0)
+            }
+            None => (boxes.iter().filter(|&&v| v != 0.0).count(), 0.0),
+        };
+        entry.insert("refined".into(), reference_boxes.is_some().into());
+        entry.insert("refine_box_cells_differing".into(), cells_differing.into());
+        entry.insert("refine_box_values_max_abs".into(), box_values.into());
+        if let Some(wrong) = sensitivity {
+            entry.insert("refine_probs_with_the_cameras_height".into(), wrong.into());
+        }
+        assert_eq!(
+            cells_differing, 0,
+            "{name}: the rendered boxes cover other cells than the reference's in {cells_differing} places"
+        );
+        assert!(
+            box_values < 2e-3,
+            "{name}: rendered box values differ by {box_values}"
+        );
+        if reference_boxes.is_none() {
+            // Nothing kept: the reference does not refine, our map is the background.
+            let c1 = refine_cfg.num_classes + 1;
+            let plane = probs.len() / c1;
+            assert!(probs[..(c1 - 1) * plane].iter().all(|&p| p == 0.0));
+            assert!(probs[(c1 - 1) * plane..].iter().all(|&p| p == 1.0));
+        }
+        eprintln!(
+            "{name}: refinement {}",
+            if reference_boxes.is_some() {
+                format!("run, the boxes on the reference's cells (values within {box_values:.1e})")
+            } else {
+                "not run (no object kept), as the reference".to_owned()
+            }
+        );
 
         // `bevgraph predict`: the same lanes and objects kept.
         let pred = dir.join(format!("{name}.jsonl"));
@@ -559,6 +666,7 @@ fn parity() {
         "assoc_all",
         "object_logits",
         "object_boxes",
+        "refine_probs",
     ] {
         let mut m = serde_json::Map::new();
         for figure in [
@@ -574,11 +682,31 @@ fn parity() {
         }
         summary.insert(what.into(), m.into());
     }
-    let control = report
+    let largest = |figure: &str| {
+        report
+            .values()
+            .filter_map(|e| e.get(figure)?.as_f64())
+            .fold(0.0, f64::max)
+    };
+    for figure in ["control_points_max_abs", "refine_box_values_max_abs"] {
+        summary.insert(figure.into(), largest(figure).into());
+    }
+    let smallest_sensitivity = report
         .values()
-        .filter_map(|e| e.get("control_points_max_abs")?.as_f64())
-        .fold(0.0, f64::max);
-    summary.insert("control_points_max_abs".into(), control.into());
+        .filter_map(|e| e.get("refine_probs_with_the_cameras_height")?.as_f64())
+        .fold(f64::INFINITY, f64::min);
+    summary.insert(
+        "refine_probs_with_the_cameras_height_min".into(),
+        smallest_sensitivity.into(),
+    );
+    summary.insert(
+        "refined_inputs".into(),
+        report
+            .values()
+            .filter(|e| e.get("refined").and_then(Value::as_bool) == Some(true))
+            .count()
+            .into(),
+    );
     summary.insert(
         "inputs".into(),
         inputs.lines().filter(|l| !l.is_empty()).count().into(),

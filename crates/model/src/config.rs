@@ -28,6 +28,26 @@ pub const CONFIG_ADDITIONS: [(&str, &str, &str); 6] = [
     ("", "input_resize", "\"Triangle\""),
 ];
 
+/// The JSON `text` of a config with every setting of `additions` that it lacks filled in
+/// (`(path of the object, field, JSON value)`, as [`CONFIG_ADDITIONS`]); text that is not
+/// JSON is returned as it is, for the config reader's own error.
+pub(crate) fn with_additions(text: &[u8], additions: &[(&str, &str, &str)]) -> Vec<u8> {
+    let Ok(mut value) = serde_json::from_slice::<serde_json::Value>(text) else {
+        return text.to_vec();
+    };
+    for (path, field, default) in additions {
+        if let Some(object) = value
+            .pointer_mut(&json_pointer(path))
+            .and_then(|n| n.as_object_mut())
+        {
+            object
+                .entry(*field)
+                .or_insert_with(|| serde_json::from_str(default).unwrap_or_default());
+        }
+    }
+    value.to_string().into_bytes()
+}
+
 /// A dotted path of [`CONFIG_ADDITIONS`] (`""` the top level) as a JSON pointer.
 fn json_pointer(path: &str) -> String {
     path.split('.')
@@ -293,20 +313,7 @@ impl StsuConfig {
     /// # Errors
     /// burn's error for text that is not a config of this shape.
     pub fn load_compatible(text: &[u8]) -> Result<Self, burn::config::ConfigError> {
-        let Ok(mut value) = serde_json::from_slice::<serde_json::Value>(text) else {
-            return Self::load_binary(text);
-        };
-        for (path, field, default) in CONFIG_ADDITIONS {
-            if let Some(object) = value
-                .pointer_mut(&json_pointer(path))
-                .and_then(|n| n.as_object_mut())
-            {
-                object
-                    .entry(field)
-                    .or_insert_with(|| serde_json::from_str(default).unwrap_or_default());
-            }
-        }
-        Self::load_binary(value.to_string().as_bytes())
+        Self::load_binary(&with_additions(text, &CONFIG_ADDITIONS))
     }
 
     /// The preset called `name` (one of [`PRESETS`]).

@@ -17,13 +17,14 @@
 //! backbone tensor is under `backbone.0.*` and again under `backbone.backbone_net.*`: the
 //! second copy is skipped when the first is there. `num_batches_tracked` counters are
 //! skipped. A `module.` prefix (a model saved inside `nn.DataParallel`) is removed.
-//! The refinement decoder (`coord_refiner.*`) is not part of [`Stsu`] and is reported as
-//! not imported.
+//! The refinement decoder (`coord_refiner.*`, the reference's `Decoder`) maps onto a
+//! [`RefineNet`] with the reference's inputs ([`RefineConfig::stsu_reference`]): a checkpoint
+//! of a configuration without object refinement has none of its keys and imports without it.
 //!
-//! [`import_stsu`] then builds the network, applies the tensors and refuses a load that
-//! leaves any parameter of the network at its random initialisation unless
-//! [`ImportOptions::allow_partial`]; every unused key of the file is reported. The
-//! reference itself loads with `strict=False`, which hides both.
+//! [`import_stsu`] then builds the networks, applies the tensors and refuses a load that
+//! leaves any parameter of the network (or of a refinement decoder the file has keys of) at
+//! its random initialisation unless [`ImportOptions::allow_partial`]; every unused key of the
+//! file is reported. The reference itself loads with `strict=False`, which hides both.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
@@ -36,6 +37,7 @@ use burn::store::{ModuleSnapshot, bridge};
 use burn::tensor::DType;
 
 use crate::config::StsuConfig;
+use crate::refine::{RefineConfig, RefineNet};
 use crate::stsu::Stsu;
 
 /// How a reference tensor becomes one of ours.
@@ -68,10 +70,10 @@ pub struct Target {
 pub struct Plan {
     /// Our parameters and where each comes from.
     pub targets: Vec<Target>,
+    /// The refinement decoder's parameters ([`RefineNet`] paths) and where each comes from.
+    pub refine: Vec<Target>,
     /// Keys deliberately not used, with why (batch counters, the backbone's second copy).
     pub skipped: Vec<(String, &'static str)>,
-    /// Keys of parts the import does not cover yet (the refinement decoder).
-    pub not_imported: Vec<String>,
     /// Keys no rule knows: not the reference network's.
     pub unused: Vec<String>,
 }
@@ -104,8 +106,15 @@ pub fn plan<S: AsRef<str>>(keys: &[S]) -> Plan {
             }
             None => key.to_owned(),
         };
-        if canonical.starts_with("coord_refiner.") {
-            plan.not_imported.push(key.to_owned());
+        if let Some(rest) = canonical.strip_prefix(REFINER) {
+            match map_refiner(rest) {
+                Some(path) => plan.refine.push(Target {
+                    source: key.to_owned(),
+                    path,
+                    transform: Transform::Copy,
+                }),
+                None => plan.unused.push(key.to_owned()),
+            }
             continue;
         }
         match map_key(&canonical) {
@@ -120,10 +129,49 @@ pub fn plan<S: AsRef<str>>(keys: &[S]) -> Plan {
         }
     }
     plan.targets.sort_by(|a, b| a.path.cmp(&b.path));
+    plan.refine.sort_by(|a, b| a.path.cmp(&b.path));
     plan.skipped.sort();
-    plan.not_imported.sort();
     plan.unused.sort();
     plan
+}
+
+/// The reference key prefix of the refinement decoder.
+const REFINER: &str = "coord_refiner.";
+
+/// A key of the reference's refinement `Decoder` (after `coord_refiner.`) as our
+/// [`RefineNet`] path: `convFM`, `conv_inter`, `pred2` and the residual blocks `ResMM1`,
+/// `ResMM2`, `Res_side`, `Res_tot`, and its `Refine` block `RF2` (`convFS`, `ResFS`,
+/// `ResMM`), each convolution's `weight` and `bias`.
+fn map_refiner(rest: &str) -> Option<String> {
+    let (module, param) = rest.split_once('.')?;
+    let conv = |ours: &str, param: &str| -> Option<String> {
+        matches!(param, "weight" | "bias").then(|| format!("{ours}.{param}"))
+    };
+    let block = |ours: &str, param: &str| -> Option<String> {
+        let (conv_name, p) = param.split_once('.')?;
+        matches!(conv_name, "conv1" | "conv2")
+            .then_some(())
+            .and_then(|()| conv(&format!("{ours}.{conv_name}"), p))
+    };
+    match module {
+        "convFM" => conv("conv_fm", param),
+        "conv_inter" => conv("conv_inter", param),
+        "pred2" => conv("pred", param),
+        "ResMM1" => block("res_mm1", param),
+        "ResMM2" => block("res_mm2", param),
+        "Res_side" => block("res_side", param),
+        "Res_tot" => block("res_tot", param),
+        "RF2" => {
+            let (inner, p) = param.split_once('.')?;
+            match inner {
+                "convFS" => conv("conv_fs", p),
+                "ResFS" => block("res_fs", p),
+                "ResMM" => block("res_mm", p),
+                _ => None,
+            }
+        }
+        _ => None,
+    }
 }
 
 /// Our parameters for one reference key (backbone keys under `backbone.0.`).
@@ -404,14 +452,28 @@ pub struct ImportReport {
     pub file_tensors: usize,
     /// Our parameters set from the file.
     pub loaded: usize,
+    /// The refinement decoder's parameters set from the file (0 without one).
+    pub refine_loaded: usize,
     /// Keys skipped on purpose, with why.
     pub skipped: Vec<(String, &'static str)>,
-    /// Keys of parts the import does not cover (the refinement decoder).
-    pub not_imported: Vec<String>,
     /// Keys no rule maps.
     pub unused: Vec<String>,
-    /// Our parameters the file did not set (empty unless `allow_partial`).
+    /// Our parameters the file did not set (empty unless `allow_partial`); those of the
+    /// refinement decoder under `refine.`.
     pub missing: Vec<String>,
+}
+
+/// What [`import_stsu`] builds.
+#[derive(Debug)]
+pub struct Imported {
+    /// The [`StsuConfig::stsu_reference`] network.
+    pub model: Stsu,
+    /// Its configuration.
+    pub config: StsuConfig,
+    /// The refinement decoder and its configuration, when the file has one.
+    pub refine: Option<(RefineNet, RefineConfig)>,
+    /// What was read, skipped and left.
+    pub report: ImportReport,
 }
 
 /// Why a checkpoint cannot be imported.
@@ -557,23 +619,35 @@ fn read_f32(path: &Path, key: &str, t: &TorchTensor) -> Result<Vec<f32>, ImportE
 }
 
 /// Reads a reference checkpoint into the [`StsuConfig::stsu_reference`] network on
-/// `device` (see the [module docs](self)).
+/// `device`, and its refinement decoder into the [`RefineConfig::stsu_reference`] net when
+/// the file has `coord_refiner.*` keys (see the [module docs](self)).
 ///
 /// # Errors
 /// [`ImportError::Read`] for a file that is not a PyTorch checkpoint, [`ImportError::Tensor`]
 /// naming the key of a tensor of the wrong shape or type, [`ImportError::Incomplete`] when
-/// parameters of the network are left unset (unless `allow_partial`).
+/// parameters of the network (or of the refinement decoder) are left unset (unless
+/// `allow_partial`).
 pub fn import_stsu(
     path: &Path,
     options: ImportOptions,
     device: &Device,
-) -> Result<(Stsu, StsuConfig, ImportReport), ImportError> {
+) -> Result<Imported, ImportError> {
     let state = read_state_dict(path)?;
     let config = StsuConfig::stsu_reference();
     let mut model = config.init(device);
     let keys: Vec<&str> = state.keys().map(String::as_str).collect();
     let plan = plan(&keys);
-    let (loaded, missing) = load_planned(&mut model, path, &state, &plan, |_| true)?;
+    let (loaded, mut missing) = load_planned(&mut model, path, &state, &plan.targets, |_| true)?;
+    let mut refine = None;
+    let mut refine_loaded = 0;
+    if !plan.refine.is_empty() {
+        let refine_config = RefineConfig::stsu_reference(&config);
+        let mut net = refine_config.init(device);
+        let (n, refine_missing) = load_planned(&mut net, path, &state, &plan.refine, |_| true)?;
+        refine_loaded = n;
+        missing.extend(refine_missing.into_iter().map(|p| format!("refine.{p}")));
+        refine = Some((net, refine_config));
+    }
     if !missing.is_empty() && !options.allow_partial {
         return Err(ImportError::Incomplete {
             path: path.to_path_buf(),
@@ -584,12 +658,17 @@ pub fn import_stsu(
     let report = ImportReport {
         file_tensors: state.len(),
         loaded,
+        refine_loaded,
         skipped: plan.skipped,
-        not_imported: plan.not_imported,
         unused: plan.unused,
         missing,
     };
-    Ok((model, config, report))
+    Ok(Imported {
+        model,
+        config,
+        refine,
+        report,
+    })
 }
 
 /// Loads the reference code's DeepLab checkpoint (`deeplab.pth`: the state dict of its
@@ -641,7 +720,7 @@ pub fn import_deeplab(model: &mut Stsu, path: &Path) -> Result<ImportReport, Imp
                 .map(|t| (t.source, "ASPP of another layout")),
         );
     }
-    let (loaded, missing) = load_planned(model, path, &renamed, &plan, scope)?;
+    let (loaded, missing) = load_planned(model, path, &renamed, &plan.targets, scope)?;
     if !missing.is_empty() || !plan.unused.is_empty() {
         return Err(ImportError::Incomplete {
             path: path.to_path_buf(),
@@ -658,28 +737,28 @@ pub fn import_deeplab(model: &mut Stsu, path: &Path) -> Result<ImportReport, Imp
             .into_iter()
             .map(|(k, why)| (strip(k), why))
             .collect(),
-        not_imported: Vec::new(),
+        refine_loaded: 0,
         unused: Vec::new(),
         missing: Vec::new(),
     })
 }
 
-/// Applies the tensors of `plan` to `model`, checking each shape; returns how many of the
-/// model's parameters within `scope` were set and which were not.
-fn load_planned(
-    model: &mut Stsu,
+/// Applies the tensors of `targets` to `model`, checking each shape; returns how many of
+/// the model's parameters within `scope` were set and which were not.
+fn load_planned<M: Module>(
+    model: &mut M,
     path: &Path,
     state: &BTreeMap<String, TorchTensor>,
-    plan: &Plan,
+    targets: &[Target],
     scope: impl Fn(&str) -> bool,
 ) -> Result<(usize, Vec<String>), ImportError> {
     let expected: BTreeMap<String, Vec<usize>> = parameter_shapes(&*model)
         .into_iter()
         .filter(|(k, _)| scope(k))
         .collect();
-    let mut tensors = Vec::with_capacity(plan.targets.len());
+    let mut tensors = Vec::with_capacity(targets.len());
     let mut set = BTreeSet::new();
-    for target in &plan.targets {
+    for target in targets {
         let t = &state[&target.source];
         let tensor_error = |message: String| ImportError::Tensor {
             path: path.to_path_buf(),

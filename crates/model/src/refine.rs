@@ -95,6 +95,32 @@ pub const CONFIG_FILE: &str = "refine.json";
 /// The refinement net's weights file name in a refine checkpoint directory.
 pub const WEIGHTS_FILE: &str = "refine.bpk";
 
+/// Settings added to [`RefineConfig`] after refine checkpoints were first written, as
+/// `(path of the object, field, JSON value)` ([`crate::CONFIG_ADDITIONS`]'s form): the value
+/// gives the behaviour from before the setting existed. [`load`] fills them in.
+pub const REFINE_CONFIG_ADDITIONS: [(&str, &str, &str); 2] = [
+    ("", "inputs", "\"Bevgraph\""),
+    ("", "fixed_camera_height", "null"),
+];
+
+/// How the refinement net's inputs are made from the main network's outputs.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum RefineInputs {
+    /// Ours (see the [module docs](self)): boxes rendered on the label grid with the
+    /// evaluation's rule and average-pooled for the coarse branch, cell centres warped with
+    /// the camera's height, pixel centres at integer coordinates.
+    Bevgraph,
+    /// The STSU reference code's `refine_obj_seg` and `get_selected_objects`, for the
+    /// weights of an imported `coord_refiner` (docs/model.md §4.3): the boxes' corners as its
+    /// `PostProcess` computes them, rendered straight onto the coarse grid
+    /// (`cv2.fillConvexPoly` of the rounded corners times 50 x 49); its BEV grids (`Resampler`:
+    /// ground points `x_min + j s` across and `z_max + 2 - i s` in depth, cell corners, not
+    /// centres, 2 m beyond the far edge at row 0); its image normalisation `2 u / W - 1`
+    /// clamped to `[-1.1, 1.1]`; its channel order (features, coordinates, boxes); and a
+    /// sample with no box to render gets no refinement (its map is all background).
+    StsuReference,
+}
+
 /// Configuration of a [`RefineNet`]. [`RefineConfig::for_model`] fills in the channels of
 /// a main network; [`RefineConfig::tiny`] is for tests.
 #[derive(Config, Debug)]
@@ -126,6 +152,13 @@ pub struct RefineConfig {
     /// The label grid's cell size (metres).
     #[config(default = 0.25)]
     pub resolution: f64,
+    /// How the inputs are rendered and warped.
+    #[config(default = "RefineInputs::Bevgraph")]
+    pub inputs: RefineInputs,
+    /// Warp with this camera height (metres) whatever the camera's: the reference code's
+    /// grids assume 1.7 m, and its weights expect them.
+    #[config(default = "None")]
+    pub fixed_camera_height: Option<f64>,
 }
 
 impl RefineConfig {
@@ -172,6 +205,18 @@ impl RefineConfig {
             ));
         }
         Ok(())
+    }
+
+    /// The reference code's `coord_refiner` for `model` (the [`StsuConfig::stsu_reference`]
+    /// network): its inputs ([`RefineInputs::StsuReference`]), no box shortcut, the
+    /// camera height fixed at 1.7 m, boxes scoring at least 0.3 (its validator's
+    /// `object_thresh`).
+    pub fn stsu_reference(model: &StsuConfig) -> Self {
+        Self::for_model(model)
+            .with_box_shortcut(false)
+            .with_min_score(0.3)
+            .with_inputs(RefineInputs::StsuReference)
+            .with_fixed_camera_height(Some(1.7))
     }
 
     /// A net small enough for unit tests: for [`StsuConfig::tiny`], width 8.
@@ -229,6 +274,19 @@ impl RefineConfig {
                 "refine.roi: the grid of {rows} x {cols} cells must be a multiple of {COARSE} in both directions"
             ));
         }
+        if let Some(h) = self.fixed_camera_height
+            && !(h.is_finite() && h > 0.0)
+        {
+            return bad(format!(
+                "refine.fixed_camera_height must be a positive number of metres, got {h}"
+            ));
+        }
+        if self.inputs == RefineInputs::StsuReference && (!self.coords || self.box_shortcut) {
+            return bad(
+                "refine.inputs StsuReference is the reference code's decoder: it needs coords = true and box_shortcut = false"
+                    .into(),
+            );
+        }
         Ok(())
     }
 
@@ -259,6 +317,7 @@ impl RefineConfig {
                 .box_shortcut
                 .then(|| Conv2dConfig::new([c1, c1], [1, 1]).init(device)),
             coords: self.coords,
+            stsu_reference: self.inputs == RefineInputs::StsuReference,
         }
     }
 }
@@ -300,7 +359,9 @@ impl ResBlock {
 /// The refinement net's inputs, on one device.
 #[derive(Clone, Debug)]
 pub struct RefineInput {
-    /// The rendered boxes `[B, C + 1, R, K]` in `[0, 1]` ([`render_objects`]).
+    /// The rendered boxes in `[0, 1]`: `[B, C + 1, R, K]` ([`render_objects`]), or
+    /// `[B, C + 1, R / 4, K / 4]` for [`RefineInputs::StsuReference`]
+    /// ([`render_objects_reference`]).
     pub boxes: Tensor<4>,
     /// The stride-16 features warped to the BEV, `[B, feature_channels, R / 4, K / 4]`.
     pub features: Tensor<4>,
@@ -321,11 +382,37 @@ impl RefineInput {
         let device = maps.head.device();
         let roi = cfg.roi();
         let [_, _, h, w] = input.images.dims();
-        let cameras = warp_cameras(input);
-        RefineInput {
-            boxes: render_objects(objects, &roi, cfg.min_score, &device),
-            features: warp_to_bev(maps.head.clone(), &cameras, [h, w], &roi, COARSE),
-            skip: warp_to_bev(maps.low_level.clone(), &cameras, [h, w], &roi, FINE),
+        let mut cameras = warp_cameras(input);
+        if let Some(height) = cfg.fixed_camera_height {
+            for c in &mut cameras {
+                c.height = height;
+            }
+        }
+        match cfg.inputs {
+            RefineInputs::Bevgraph => RefineInput {
+                boxes: render_objects(objects, &roi, cfg.min_score, &device),
+                features: warp_to_bev(maps.head.clone(), &cameras, [h, w], &roi, COARSE),
+                skip: warp_to_bev(maps.low_level.clone(), &cameras, [h, w], &roi, FINE),
+            },
+            RefineInputs::StsuReference => {
+                let warp = |map: &Tensor<4>, factor| {
+                    let grid = cameras
+                        .iter()
+                        .flat_map(|c| reference_warp_grid(&roi, factor, c, [h, w]))
+                        .collect();
+                    sample_bev(map.clone(), grid, &roi, factor)
+                };
+                RefineInput {
+                    boxes: render_objects_reference(
+                        objects,
+                        [roi.rows() / COARSE, roi.cols() / COARSE],
+                        cfg.min_score,
+                        &device,
+                    ),
+                    features: warp(&maps.head, COARSE),
+                    skip: warp(&maps.low_level, FINE),
+                }
+            }
         }
     }
 
@@ -367,12 +454,15 @@ pub struct RefineNet {
     pub box_shortcut: Option<Conv2d>,
     /// Whether coordinate channels are appended.
     pub coords: bool,
+    /// The reference code's inputs ([`RefineInputs::StsuReference`]): boxes on the coarse
+    /// grid, its channel order, no refinement of a sample without boxes.
+    pub stsu_reference: bool,
 }
 
 impl RefineNet {
     /// # Shapes
-    /// - `input.boxes`: `[B, C + 1, R, K]`; `input.features`: `[B, Ch, R / 4, K / 4]`;
-    ///   `input.skip`: `[B, Cs, R / 2, K / 2]`
+    /// - `input.boxes`: `[B, C + 1, R, K]` (`[B, C + 1, R / 4, K / 4]` for the reference's
+    ///   inputs); `input.features`: `[B, Ch, R / 4, K / 4]`; `input.skip`: `[B, Cs, R / 2, K / 2]`
     /// - returns the logits `[B, C + 1, R, K]` (the last class the background)
     pub fn forward(&self, input: RefineInput) -> Tensor<4> {
         let RefineInput {
@@ -380,14 +470,24 @@ impl RefineNet {
             features,
             skip,
         } = input;
-        let [b, _, rows, cols] = boxes.dims();
-        let device = boxes.device();
-        let pooled = avg_pool2d(boxes.clone(), AvgPoolOptions::new([COARSE, COARSE]));
-        let mut coarse = vec![features, pooled];
+        let [b, _, half_rows, half_cols] = skip.dims();
+        let (rows, cols) = (half_rows * FINE, half_cols * FINE);
+        let device = skip.device();
+        let coarse_coords = || coordinates(b, [rows / COARSE, cols / COARSE], &device);
+        let coarse = if self.stsu_reference {
+            // The reference's `cat([warped features, mesh, rendered boxes])`.
+            vec![features, coarse_coords(), boxes.clone()]
+        } else {
+            let pooled = avg_pool2d(boxes.clone(), AvgPoolOptions::new([COARSE, COARSE]));
+            let mut coarse = vec![features, pooled];
+            if self.coords {
+                coarse.push(coarse_coords());
+            }
+            coarse
+        };
         let mut side = vec![skip];
         if self.coords {
-            coarse.push(coordinates(b, [rows / COARSE, cols / COARSE], &device));
-            side.push(coordinates(b, [rows / FINE, cols / FINE], &device));
+            side.push(coordinates(b, [half_rows, half_cols], &device));
         }
         let m4 = self.res_mm2.forward(
             self.res_mm1
@@ -408,12 +508,34 @@ impl RefineNet {
         }
     }
 
-    /// The class probabilities of [`RefineNet::forward`] (softmax over the classes).
+    /// The class probabilities of [`RefineNet::forward`] (softmax over the classes). With
+    /// the reference's inputs a sample without any rendered box is not refined (its
+    /// validator only calls `refine_obj_seg` when an object passes): its map is the
+    /// background with probability 1.
     ///
     /// # Shapes
     /// - as [`RefineNet::forward`]; returns `[B, C + 1, R, K]`, summing to 1 per cell
     pub fn probabilities(&self, input: RefineInput) -> Tensor<4> {
-        softmax(self.forward(input), 1)
+        let boxes = self.stsu_reference.then(|| input.boxes.clone());
+        let probs = softmax(self.forward(input), 1);
+        let Some(boxes) = boxes else {
+            return probs;
+        };
+        let [b, c1, rows, cols] = probs.dims();
+        let empty = boxes
+            .sum_dim(1)
+            .sum_dim(2)
+            .sum_dim(3)
+            .equal_elem(0.0)
+            .expand([b, c1, rows, cols]);
+        let mut background = vec![0.0f32; c1 * rows * cols];
+        background[(c1 - 1) * rows * cols..].fill(1.0);
+        let background = Tensor::<4>::from_data(
+            TensorData::new(background, [1, c1, rows, cols]),
+            &probs.device(),
+        )
+        .expand([b, c1, rows, cols]);
+        probs.mask_where(empty, background)
     }
 }
 
@@ -553,6 +675,90 @@ pub fn render_objects(
     )
 }
 
+/// The corners of a box `[u, w, long, short, angle]` of the reference code's object head
+/// as its `PostProcess` computes them, in float32 and in its order of operations: the long
+/// side `(cos a L, |sin a| L)`, the short side `(-sgn(cos a) sin a S, |cos a| S)` in the
+/// normalised `(u, w)` frame, the corner `c + long / 2 + short / 2` and the three others by
+/// subtraction, then `(x, 1 - y)`: `[column, row]` fractions of the label grid (row 0 the
+/// far edge).
+pub fn reference_corners([u, w, long, short, angle]: [f32; 5]) -> [[f32; 2]; 4] {
+    let (sin, cos) = (angle.sin(), angle.cos());
+    let long_v = [cos * long, (sin * long).abs()];
+    let sign = if cos > 0.0 {
+        1.0
+    } else if cos < 0.0 {
+        -1.0
+    } else {
+        0.0
+    };
+    let short_v = [-sign * sin * short, (cos * short).abs()];
+    let up = [
+        u + long_v[0] / 2.0 + short_v[0] / 2.0,
+        w + long_v[1] / 2.0 + short_v[1] / 2.0,
+    ];
+    let sub = |a: [f32; 2], b: [f32; 2]| [a[0] - b[0], a[1] - b[1]];
+    let short_up = sub(up, short_v);
+    let long_up = sub(up, long_v);
+    let rest = sub(long_up, short_v);
+    [up, short_up, rest, long_up].map(|[x, y]| [2.0 * x - x, 1.0 - y])
+}
+
+/// Renders `boxes` as the reference code's `get_selected_objects` does for its refinement
+/// net: on a `rows x cols` grid (its 49 x 50), each box's [`reference_corners`] times
+/// `(cols, rows)` rounded and filled (`cv2.fillConvexPoly`, [`geom::rasterise_convex`]),
+/// its `C + 1` probabilities added to the covered cells (in float64), every value clipped
+/// to `[0, 1]`. Returns `channels x rows x cols` values, row-major, channel first.
+pub fn render_boxes_reference(
+    boxes: &[ScoredBox],
+    channels: usize,
+    [rows, cols]: [usize; 2],
+) -> Vec<f32> {
+    let plane = rows * cols;
+    let mut map = vec![0.0f64; channels * plane];
+    for b in boxes {
+        // The parameters came from float32 outputs: the conversion back is exact.
+        let params = b.params.to_array().map(|v| v as f32);
+        let px: Vec<Point> = reference_corners(params)
+            .iter()
+            .map(|&[x, y]| [f64::from(x) * cols as f64, f64::from(y) * rows as f64])
+            .collect();
+        let cells = geom::rasterise_convex(&px, rows, cols);
+        for (c, &p) in b.probs.iter().enumerate().take(channels) {
+            let base = c * plane;
+            for (row, c0, c1) in cells.iter() {
+                let start = base + row as usize * cols;
+                for v in &mut map[start + c0 as usize..=start + c1 as usize] {
+                    *v += f64::from(p);
+                }
+            }
+        }
+    }
+    map.into_iter().map(|v| v.clamp(0.0, 1.0) as f32).collect()
+}
+
+/// [`render_objects`] with the reference code's rendering ([`render_boxes_reference`]) on
+/// the `grid = [rows, cols]` of its refinement net's coarse branch.
+///
+/// # Shapes
+/// - `objects.logits`: `[B, M, C + 1]`, `objects.boxes`: `[B, M, 5]`
+/// - returns `[B, C + 1, rows, cols]`
+pub fn render_objects_reference(
+    objects: &ObjectOutput,
+    grid: [usize; 2],
+    min_score: f64,
+    device: &Device,
+) -> Tensor<4> {
+    let [b, m, c1] = objects.logits.dims();
+    let probs = host(softmax(objects.logits.clone(), 2));
+    let boxes = host(objects.boxes.clone());
+    let mut map = Vec::with_capacity(b * c1 * grid[0] * grid[1]);
+    for s in 0..b {
+        let selected = selected_boxes(&probs, &boxes, s, m, c1, min_score);
+        map.extend(render_boxes_reference(&selected, c1, grid));
+    }
+    Tensor::from_data(TensorData::new(map, [b, c1, grid[0], grid[1]]), device)
+}
+
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data()
         .convert::<f32>()
@@ -650,16 +856,62 @@ pub fn warp_to_bev(
 ) -> Tensor<4> {
     let [b, _, _, _] = features.dims();
     assert_eq!(cameras.len(), b, "one camera per sample");
-    let (rows, cols) = (roi.rows() / factor, roi.cols() / factor);
     let grid: Vec<f32> = cameras
         .iter()
         .flat_map(|c| warp_grid(roi, factor, c, image_size))
         .collect();
+    sample_bev(features, grid, roi, factor)
+}
+
+/// Samples `features` at `grid` (one [`warp_grid`]-shaped block per sample) with
+/// `grid_sample_2d` (bilinear, zero padding, `align_corners = false`).
+fn sample_bev(features: Tensor<4>, grid: Vec<f32>, roi: &Roi, factor: usize) -> Tensor<4> {
+    let [b, _, _, _] = features.dims();
+    let (rows, cols) = (roi.rows() / factor, roi.cols() / factor);
     let grid = Tensor::<4>::from_data(
         TensorData::new(grid, [b, rows, cols, 2]),
         &features.device(),
     );
     features.grid_sample_2d(grid, GridSampleOptions::default())
+}
+
+/// The reference code's `Resampler` grid for the grid `factor` times coarser than the
+/// label grid of `roi` (cell size `s = factor x resolution`): cell `(i, j)` is the ground
+/// point `(x_min + j s, h, z_max + 2 - i s)` (its `_make_grid`: `arange` from the near edge
+/// plus 2 m, reversed), projected with the camera (intrinsics of the network's input
+/// image) and normalised as `2 u / W - 1`, `2 v / H - 1` (its `u / W_f * 2 - 1` on a
+/// stride-`f` map whose calibration is divided by `f`, which is the same where `f`
+/// divides the image size), clamped to `[-1.1, 1.1]`. Points at or behind the camera
+/// plane (never, for a region in front of it) get [`OUTSIDE`].
+///
+/// # Shapes
+/// - returns `rows / factor * cols / factor * 2` values, row-major `[R', K', 2]`
+pub fn reference_warp_grid(
+    roi: &Roi,
+    factor: usize,
+    cam: &WarpCamera,
+    image_size: [usize; 2],
+) -> Vec<f32> {
+    let (rows, cols) = (roi.rows() / factor, roi.cols() / factor);
+    let step = factor as f64 * roi.resolution;
+    let [h, w] = image_size.map(|n| n as f64);
+    let k = &cam.camera;
+    let mut grid = Vec::with_capacity(rows * cols * 2);
+    for i in 0..rows {
+        let z = roi.z_max + 2.0 - i as f64 * step;
+        for j in 0..cols {
+            let x = roi.x_min + j as f64 * step;
+            if z <= 0.0 {
+                grid.extend([OUTSIDE, OUTSIDE]);
+                continue;
+            }
+            let u = (k.fx * x + k.cx * z) / z;
+            let v = (k.fy * cam.height + k.cy * z) / z;
+            grid.push((2.0 * u / w - 1.0).clamp(-1.1, 1.1) as f32);
+            grid.push((2.0 * v / h - 1.0).clamp(-1.1, 1.1) as f32);
+        }
+    }
+    grid
 }
 
 /// Saves the net and its config into `dir` (created if needed): `dir/refine.bpk` then
@@ -702,6 +954,7 @@ pub fn load(dir: &Path, device: &Device) -> Result<(RefineNet, RefineConfig), Ch
         path: config_path.clone(),
         message,
     };
+    let text = crate::config::with_additions(&text, &REFINE_CONFIG_ADDITIONS);
     let config = RefineConfig::load_binary(&text).map_err(|e| config_err(e.to_string()))?;
     config.validate().map_err(|e| config_err(e.to_string()))?;
     let mut net = config.init(device);

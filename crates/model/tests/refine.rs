@@ -374,3 +374,195 @@ fn tiny_net_shapes_probabilities_and_checkpoint_round_trip() {
     let missing = refine::load(&dir.path().join("nope"), &dev).expect_err("missing");
     assert!(missing.to_string().contains("nope"), "{missing}");
 }
+
+/// The reference code's box rendering for its refinement net (`get_selected_objects`): an
+/// axis-aligned box of the normalised frame covers the cells its rounded corners span on
+/// the 49 x 50 grid, with its probabilities, clipped where boxes overlap.
+#[test]
+fn reference_boxes_render_their_rounded_corners_on_the_coarse_grid() {
+    // u 0.5, w 0.5, long 0.2 (across), short 0.1 (in depth), angle 0.
+    let corners = refine::reference_corners([0.5, 0.5, 0.2, 0.1, 0.0]);
+    let close = |a: [f32; 2], b: [f32; 2]| (a[0] - b[0]).abs() < 1e-6 && (a[1] - b[1]).abs() < 1e-6;
+    // [column, row] fractions, row 0 the far edge: the corner "up" is c + long / 2 + short / 2.
+    assert!(close(corners[0], [0.6, 0.45]), "{corners:?}");
+    assert!(close(corners[2], [0.4, 0.55]), "{corners:?}");
+    let probs = vec![0.25, 0.5, 0.25];
+    let b = ScoredBox {
+        params: BoxParams::from_array([0.5, 0.5, 0.2, 0.1, 0.0]),
+        probs: probs.clone(),
+    };
+    let grid = [49, 50];
+    let map = refine::render_boxes_reference(std::slice::from_ref(&b), 3, grid);
+    assert_eq!(map.len(), 3 * 49 * 50);
+    // Columns 0.4 x 50 = 20 .. 0.6 x 50 = 30; rows round(0.45 x 49 = 22.05) = 22 ..
+    // round(0.55 x 49 = 26.95) = 27, outline included (cv2.fillConvexPoly).
+    for c in 0..3 {
+        for r in 0..49 {
+            for k in 0..50 {
+                let inside = (22..=27).contains(&r) && (20..=30).contains(&k);
+                let want = if inside { probs[c] } else { 0.0 };
+                assert_eq!(
+                    map[(c * 49 + r) * 50 + k],
+                    want,
+                    "channel {c}, cell ({r}, {k})"
+                );
+            }
+        }
+    }
+    // Three of the same box: 0.75, 1.5 -> 1 (clipped), 0.75.
+    let map = refine::render_boxes_reference(&[b.clone(), b.clone(), b], 3, grid);
+    let at = |c: usize| map[(c * 49 + 24) * 50 + 25];
+    assert_eq!([at(0), at(1), at(2)], [0.75, 1.0, 0.75]);
+}
+
+/// The reference code's `Resampler` grid: ground points at cell corners from 2 m beyond the
+/// far edge, projected at the fixed 1.7 m and normalised as `2 u / W - 1`, clamped.
+#[test]
+fn reference_warp_grid_is_the_resamplers() {
+    let roi = Roi::default();
+    let cam = WarpCamera {
+        camera: Pinhole {
+            fx: 633.2,
+            fy: 629.8,
+            cx: 408.1,
+            cy: 244.6,
+            width: 800,
+            height: 448,
+        },
+        height: 1.7,
+    };
+    for factor in [COARSE, FINE] {
+        let g = refine::reference_warp_grid(&roi, factor, &cam, [448, 800]);
+        let (rows, cols) = (roi.rows() / factor, roi.cols() / factor);
+        assert_eq!(g.len(), rows * cols * 2);
+        let step = factor as f64 * 0.25;
+        for (i, j) in [(0, 0), (0, cols - 1), (rows - 1, 0), (rows / 2, cols / 3)] {
+            let (x, z) = (-25.0 + j as f64 * step, 52.0 - i as f64 * step);
+            let u = 633.2 * x / z + 408.1;
+            let v = 629.8 * 1.7 / z + 244.6;
+            let want = [
+                (2.0 * u / 800.0 - 1.0).clamp(-1.1, 1.1),
+                (2.0 * v / 448.0 - 1.0).clamp(-1.1, 1.1),
+            ];
+            let got = [g[(i * cols + j) * 2], g[(i * cols + j) * 2 + 1]];
+            for (a, b) in got.iter().zip(want) {
+                assert!(
+                    (f64::from(*a) - b).abs() < 1e-6,
+                    "factor {factor} cell ({i}, {j}): {got:?} vs {want:?}"
+                );
+            }
+        }
+        // The nearest row's left cell sees past the image's left edge: clamped.
+        let near_left = g[((rows - 1) * cols) * 2];
+        assert_eq!(near_left, -1.1);
+    }
+}
+
+/// The reference code's refinement net on the reference's inputs: boxes on the coarse grid,
+/// the camera height fixed, and a sample without any box left unrefined (all background).
+#[test]
+fn reference_inputs_refine_only_samples_with_boxes() {
+    let dev = Device::flex();
+    let (input, net, _) = tiny_batch(&dev);
+    let (out, maps) = net.forward_with_features(input.clone());
+    let cfg = RefineConfig::tiny()
+        .with_box_shortcut(false)
+        .with_inputs(refine::RefineInputs::StsuReference)
+        .with_fixed_camera_height(Some(1.7))
+        .with_min_score(0.0);
+    assert_eq!(cfg.validate(), Ok(()));
+    assert!(cfg.clone().with_box_shortcut(true).validate().is_err());
+    assert!(
+        cfg.clone()
+            .with_fixed_camera_height(Some(-1.0))
+            .validate()
+            .is_err()
+    );
+    let refine_in = RefineInput::new(&cfg, &out.objects, &maps, &input);
+    assert_eq!(refine_in.boxes.dims(), [2, 7, 49, 50]);
+    assert_eq!(refine_in.features.dims(), [2, 32, 49, 50]);
+    assert_eq!(refine_in.skip.dims()[2..], [98, 100]);
+    // The warp uses 1.7 m whatever the cameras' heights (1.5 and 1.7 in this batch): the
+    // camera's own height changes the first sample's features only.
+    let own = RefineInput::new(
+        &cfg.clone().with_fixed_camera_height(None),
+        &out.objects,
+        &maps,
+        &input,
+    );
+    // (The second camera's 1.7 m is a float32 in the input: within rounding.)
+    let gap = |s: usize| {
+        let (a, b) = (
+            own.features.clone().narrow(0, s, 1),
+            refine_in.features.clone().narrow(0, s, 1),
+        );
+        (a - b).abs().max().into_scalar::<f32>()
+    };
+    assert!(
+        gap(0) > 1e-3,
+        "the first sample's own height moves its features: {}",
+        gap(0)
+    );
+    assert!(
+        gap(1) < 1e-5,
+        "the second sample's height is 1.7 m: {}",
+        gap(1)
+    );
+    let refine_net = cfg.init(&dev);
+    let probs = refine_net.probabilities(refine_in.clone());
+    assert_eq!(probs.dims(), [2, 7, 196, 200]);
+    let probs: Vec<f32> = probs.into_data().try_to_vec::<f32>().expect("f32");
+    let plane = 196 * 200;
+    // min_score 0 renders every box: both samples are refined (not one-hot).
+    for s in 0..2 {
+        let bg = &probs[(s * 7 + 6) * plane..(s * 7 + 7) * plane];
+        assert!(bg.iter().any(|&p| p < 0.999), "sample {s} refined");
+    }
+    // With no box in the second sample, its map is the background.
+    let boxes = refine_in.boxes.clone();
+    let mask: Vec<f32> = (0..2 * 7 * 49 * 50)
+        .map(|i| if i < 7 * 49 * 50 { 1.0 } else { 0.0 })
+        .collect();
+    let mask = Tensor::<4>::from_data(TensorData::new(mask, [2, 7, 49, 50]), &dev);
+    let one_empty = RefineInput {
+        boxes: boxes * mask,
+        ..refine_in
+    };
+    let probs: Vec<f32> = refine_net
+        .probabilities(one_empty)
+        .into_data()
+        .try_to_vec()
+        .expect("f32");
+    let second = &probs[7 * plane..];
+    for c in 0..7 {
+        let want = if c == 6 { 1.0 } else { 0.0 };
+        assert!(
+            second[c * plane..(c + 1) * plane]
+                .iter()
+                .all(|&p| p == want),
+            "class {c}"
+        );
+    }
+    assert!(
+        probs[6 * plane..7 * plane].iter().any(|&p| p < 0.999),
+        "the first still refined"
+    );
+}
+
+/// A refine.json written before the reference's inputs existed reads as ours.
+#[test]
+fn older_refine_configs_read_as_ours() {
+    let dev = Device::flex();
+    let cfg = RefineConfig::tiny();
+    let dir = tempfile::tempdir().expect("temp dir");
+    refine::save(dir.path(), &cfg.init(&dev), &cfg).expect("save");
+    let path = dir.path().join(refine::CONFIG_FILE);
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("JSON");
+    let obj = v.as_object_mut().expect("object");
+    assert!(obj.remove("inputs").is_some() && obj.remove("fixed_camera_height").is_some());
+    std::fs::write(&path, v.to_string()).expect("write");
+    let (_, back) = refine::load(dir.path(), &dev).expect("an older config loads");
+    assert_eq!(back.inputs, refine::RefineInputs::Bevgraph);
+    assert_eq!(back.fixed_camera_height, None);
+}
