@@ -1072,12 +1072,12 @@ fn parse_record(
     dir: &Path,
     classes: &ClassList,
 ) -> Result<SampleRecord, DataError> {
-    let value: Value = serde_json::from_str(text).map_err(|e| DataError::Invalid {
+    let value: Value = scene::json::from_str(text).map_err(|e| DataError::Invalid {
         path: ctx.path.to_path_buf(),
         line: Some(ctx.line),
-        column: Some(e.column()),
-        field: scene::json_path_at_str(text, e.line(), e.column()),
-        message: format!("invalid JSON: {}", bare(&e)),
+        column: Some(e.column),
+        field: e.field,
+        message: format!("invalid JSON: {}", e.message),
     })?;
     let Value::Object(obj) = &value else {
         return Err(ctx.err(
@@ -1223,14 +1223,6 @@ fn check_file(rel: &str, field: &str, dir: &Path, ctx: &Ctx<'_>) -> Result<(), D
     Ok(())
 }
 
-/// The serde_json message without its " at line L column C" suffix.
-fn bare(e: &serde_json::Error) -> String {
-    let full = e.to_string();
-    let suffix = format!(" at line {} column {}", e.line(), e.column());
-    full.strip_suffix(&suffix)
-        .map_or(full.clone(), str::to_owned)
-}
-
 impl Dataset {
     /// Opens and validates the dataset in `dir`: `dataset.json` (format version, ROI,
     /// grid, classes, Bezier metadata), every line of `samples.jsonl` (fields, types,
@@ -1246,12 +1238,12 @@ impl Dataset {
             path: meta_path.clone(),
             error,
         })?;
-        let meta: DatasetMeta = serde_json::from_str(&text).map_err(|e| DataError::Invalid {
+        let meta: DatasetMeta = scene::json::from_str(&text).map_err(|e| DataError::Invalid {
             path: meta_path.clone(),
-            line: Some(e.line()),
-            column: Some(e.column()),
-            field: scene::json_path_at_str(&text, e.line(), e.column()),
-            message: bare(&e),
+            line: Some(e.line),
+            column: Some(e.column),
+            field: e.field,
+            message: e.message,
         })?;
         let classes = meta.check(&meta_path)?;
 

@@ -152,10 +152,21 @@ pub fn read_config(path: &Path) -> Result<StsuConfig, CheckpointError> {
 }
 
 fn parse_config(path: &Path, text: &[u8]) -> Result<StsuConfig, CheckpointError> {
-    let config = StsuConfig::load_compatible(text).map_err(|e| CheckpointError::Config {
+    let bad = |message: String| CheckpointError::Config {
         path: path.to_path_buf(),
-        message: config_parse_message(text, &e),
-    })?;
+        message,
+    };
+    if std::str::from_utf8(text).is_err() {
+        return Err(bad("not UTF-8 text".into()));
+    }
+    let (config, unknown) = StsuConfig::load_compatible_reporting_unknown(text, "");
+    if !unknown.is_empty() {
+        return Err(bad(format!(
+            "settings this bevgraph does not know: {} (a checkpoint of a newer bevgraph, or an edited config?)",
+            unknown.join(", ")
+        )));
+    }
+    let config = config.map_err(|e| bad(e.to_string()))?;
     config.validate().map_err(|e| config_error(path, &e))?;
     Ok(config)
 }
@@ -237,32 +248,6 @@ pub(crate) fn read_weights<M: ModuleSnapshot>(
         });
     }
     Ok(())
-}
-
-/// Why `config.json` does not parse: the line, the column and the field where the JSON
-/// parser stopped (e.g. `line 8, column 2, field `transformer`: EOF while parsing a value`),
-/// or burn's message when the text is not UTF-8.
-fn config_parse_message(text: &[u8], e: &burn::config::ConfigError) -> String {
-    let (Ok(utf8), Err(json)) = (
-        std::str::from_utf8(text),
-        serde_json::from_slice::<StsuConfig>(text),
-    ) else {
-        return e.to_string();
-    };
-    let message = json.to_string();
-    let suffix = format!(" at line {} column {}", json.line(), json.column());
-    let message = message.strip_suffix(&suffix).unwrap_or(&message);
-    let field = scene::json_path_at_str(utf8, json.line(), json.column());
-    let field = if field.is_empty() {
-        String::new()
-    } else {
-        format!(", field `{field}`")
-    };
-    format!(
-        "line {}, column {}{field}: {message}",
-        json.line(),
-        json.column()
-    )
 }
 
 fn config_error(path: &Path, e: &ConfigError) -> CheckpointError {

@@ -316,6 +316,19 @@ impl StsuConfig {
         Self::load_binary(&with_additions(text, &CONFIG_ADDITIONS))
     }
 
+    /// [`StsuConfig::load_compatible`], and the keys of `text` no setting reads (dotted
+    /// paths under `prefix`): a misspelt setting, or one of a newer bevgraph.
+    ///
+    /// # Errors
+    /// The message of a text that is not JSON or not a config of this shape (its field
+    /// path, line and column where the JSON reader gives them).
+    pub fn load_compatible_reporting_unknown(
+        text: &[u8],
+        prefix: &str,
+    ) -> (Result<Self, scene::JsonError>, Vec<String>) {
+        scene::json::from_slice_reporting_unknown(&with_additions(text, &CONFIG_ADDITIONS), prefix)
+    }
+
     /// The preset called `name` (one of [`PRESETS`]).
     ///
     /// # Errors

@@ -208,4 +208,29 @@ fn a_config_file_reads_alone_and_its_errors_name_it() {
         .expect_err("invalid")
         .to_string();
     assert!(err.contains("resnet.json"), "{err}");
+
+    // A setting no field reads (misspelt, or of a newer bevgraph) is refused, named with
+    // its path, not silently left at its default.
+    let mut v: serde_json::Value =
+        serde_json::from_str(&burn::config::config_to_json(&cfg)).expect("JSON");
+    v["transformer"]["dmodel"] = 8.into();
+    v["dropout_everywhere"] = true.into();
+    std::fs::write(&path, v.to_string()).expect("writes");
+    let err = checkpoint::read_config(&path)
+        .expect_err("unknown settings")
+        .to_string();
+    assert!(
+        err.contains("resnet.json")
+            && err.contains("does not know: dropout_everywhere, transformer.dmodel"),
+        "{err}"
+    );
+    // A wrong type deep in the file names its field.
+    let mut v: serde_json::Value =
+        serde_json::from_str(&burn::config::config_to_json(&cfg)).expect("JSON");
+    v["transformer"]["d_model"] = "wide".into();
+    std::fs::write(&path, serde_json::to_string_pretty(&v).expect("JSON")).expect("writes");
+    let err = checkpoint::read_config(&path)
+        .expect_err("a string d_model")
+        .to_string();
+    assert!(err.contains("field `transformer.d_model`"), "{err}");
 }

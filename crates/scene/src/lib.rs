@@ -65,7 +65,7 @@
 
 mod de;
 mod error;
-mod jsonpath;
+pub mod json;
 mod merge;
 mod read;
 pub mod semantic;
@@ -75,7 +75,7 @@ mod write;
 
 pub use de::MAX_LANES;
 pub use error::{Location, SceneError, Violation};
-pub use jsonpath::{json_error_path, json_path_at, json_path_at_str};
+pub use json::JsonError;
 pub use merge::{junctions, merge_junctions};
 pub use read::{
     ReadOptions, ReadOutcome, STREAM_BATCH_BYTES, SceneBatches, SceneKind, Source, parse_scene,

@@ -663,18 +663,17 @@ fn resolve_model(m: &ModelSection, path: &Path) -> Result<StsuConfig, ConfigErro
             StsuConfig::preset(name).map_err(|e| invalid("model.preset", e.to_string()))?
         }
         (None, Some(full)) => {
-            let cfg = StsuConfig::load_compatible(full.to_string().as_bytes())
-                .map_err(|e| invalid("model.full", e.to_string()))?;
-            let back: Value =
-                serde_json::from_str(&burn::config::config_to_json(&cfg)).unwrap_or(Value::Null);
-            let unknown = unknown_keys(full, &back, "model.full");
+            let (cfg, unknown) = StsuConfig::load_compatible_reporting_unknown(
+                full.to_string().as_bytes(),
+                "model.full",
+            );
             if !unknown.is_empty() {
                 return Err(ConfigError::UnknownKeys {
                     path: path.to_path_buf(),
                     keys: unknown,
                 });
             }
-            cfg
+            cfg.map_err(|e| invalid("model.full", e.to_string()))?
         }
         _ => {
             return Err(invalid(
@@ -772,38 +771,23 @@ fn burn_config<C: burn::config::Config>(
 ) -> Result<C, ConfigError> {
     let mut merged: Value =
         serde_json::from_str(&burn::config::config_to_json(&defaults)).unwrap_or(Value::Null);
-    if let Some(table) = table {
-        let unknown = unknown_keys(&table, &merged, section);
-        if !unknown.is_empty() {
-            return Err(ConfigError::UnknownKeys {
-                path: path.to_path_buf(),
-                keys: unknown,
-            });
-        }
-        if let (Value::Object(m), Value::Object(t)) = (&mut merged, table) {
-            m.extend(t);
-        }
+    if let Some(table) = table
+        && let (Value::Object(m), Value::Object(t)) = (&mut merged, table)
+    {
+        m.extend(t);
     }
-    C::load_binary(merged.to_string().as_bytes()).map_err(|e| ConfigError::Invalid {
+    let (config, unknown) = scene::json::from_value_reporting_unknown::<C>(merged, section);
+    if !unknown.is_empty() {
+        return Err(ConfigError::UnknownKeys {
+            path: path.to_path_buf(),
+            keys: unknown,
+        });
+    }
+    config.map_err(|e| ConfigError::Invalid {
         path: path.to_path_buf(),
         key: section.to_owned(),
         message: e.to_string(),
     })
-}
-
-/// The keys of `given` (dotted paths under `prefix`) that `known` lacks, recursively.
-fn unknown_keys(given: &Value, known: &Value, prefix: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    if let (Value::Object(g), Value::Object(k)) = (given, known) {
-        for (key, v) in g {
-            let p = format!("{prefix}.{key}");
-            match k.get(key) {
-                None => out.push(p),
-                Some(kv) => out.extend(unknown_keys(v, kv, &p)),
-            }
-        }
-    }
-    out
 }
 
 #[cfg(test)]

@@ -180,12 +180,12 @@ impl Av2Map {
                 message,
             }
         };
-        let map: MapJson = serde_json::from_str(text).map_err(|e| {
+        let map: MapJson = scene::json::from_str(text).map_err(|e| {
             bad(
-                Some(e.line()),
-                Some(e.column()),
-                scene::json_error_path(text, &e),
-                format!("not an Argoverse 2 map archive: {e}"),
+                Some(e.line),
+                Some(e.column),
+                e.field.clone(),
+                format!("not an Argoverse 2 map archive: {}", e.with_position()),
             )
         })?;
         let mut lanes = Vec::with_capacity(map.lane_segments.len());

@@ -10,12 +10,10 @@
 
 use std::collections::{HashMap, HashSet};
 use std::fmt;
-use std::fs::File;
-use std::io::BufReader;
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 
-use serde::de::{DeserializeOwned, SeqAccess, Visitor};
+use serde::de::{DeserializeOwned, DeserializeSeed, SeqAccess, Visitor};
 use serde::{Deserialize, Deserializer};
 
 use super::tables::{
@@ -112,11 +110,19 @@ impl<T: Record> Table<T> {
 /// Deserialises a JSON array, keeping the elements `keep` accepts (one element in memory at
 /// a time besides those kept).
 struct FilteredSeq<'f, T, F> {
-    keep: &'f mut F,
+    keep: &'f F,
     _t: PhantomData<T>,
 }
 
-impl<'de, T: Deserialize<'de>, F: FnMut(&T) -> bool> Visitor<'de> for FilteredSeq<'_, T, F> {
+impl<'de, T: Deserialize<'de>, F: Fn(&T) -> bool> DeserializeSeed<'de> for FilteredSeq<'_, T, F> {
+    type Value = Vec<T>;
+
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Vec<T>, D::Error> {
+        d.deserialize_seq(self)
+    }
+}
+
+impl<'de, T: Deserialize<'de>, F: Fn(&T) -> bool> Visitor<'de> for FilteredSeq<'_, T, F> {
     type Value = Vec<T>;
 
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
@@ -135,44 +141,33 @@ impl<'de, T: Deserialize<'de>, F: FnMut(&T) -> bool> Visitor<'de> for FilteredSe
 }
 
 /// Reads `dir/<table>.json` (a JSON array of records), keeping those `keep` accepts.
-pub(crate) fn read_table<T, F>(dir: &Path, mut keep: F) -> Result<Table<T>, DataError>
+pub(crate) fn read_table<T, F>(dir: &Path, keep: F) -> Result<Table<T>, DataError>
 where
     T: Record + DeserializeOwned,
-    F: FnMut(&T) -> bool,
+    F: Fn(&T) -> bool,
 {
     let path = dir.join(table_file(T::TABLE));
-    let file = File::open(&path).map_err(|error| DataError::Read {
+    let records = scene::json::seed_from_file(&path, || FilteredSeq {
+        keep: &keep,
+        _t: PhantomData,
+    })
+    .map_err(|error| DataError::Read {
         path: path.clone(),
         error,
-    })?;
-    let mut de = serde_json::Deserializer::from_reader(BufReader::with_capacity(1 << 20, file));
-    let records = de
-        .deserialize_seq(FilteredSeq {
-            keep: &mut keep,
-            _t: PhantomData,
-        })
-        .and_then(|v| de.end().map(|()| v))
-        .map_err(|e| json_error(&path, &e))?;
+    })?
+    .map_err(|e| json_error(&path, e))?;
     Table::new(path, records)
 }
 
-/// A JSON error of a file, with its line and column, and the record and field there
-/// (`[3].timestamp`: the file is read again up to the error to find them).
-pub(crate) fn json_error(path: &Path, e: &serde_json::Error) -> DataError {
-    let message = e.to_string();
-    // serde_json appends " at line L column C"; the location goes into its own fields.
-    let message = match message.rfind(" at line ") {
-        Some(i) => message[..i].to_owned(),
-        None => message,
-    };
+/// A JSON error of a file, with its line and column and the record and field there
+/// (`[3].timestamp`).
+pub(crate) fn json_error(path: &Path, e: scene::JsonError) -> DataError {
     DataError::Invalid {
         path: path.to_path_buf(),
-        line: (e.line() > 0).then_some(e.line()),
-        column: (e.column() > 0).then_some(e.column()),
-        field: File::open(path)
-            .and_then(|f| scene::json_path_at(BufReader::new(f), e.line(), e.column()))
-            .unwrap_or_default(),
-        message,
+        line: (e.line > 0).then_some(e.line),
+        column: (e.column > 0).then_some(e.column),
+        field: e.field,
+        message: e.message,
     }
 }
 

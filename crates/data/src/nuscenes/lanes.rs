@@ -8,8 +8,6 @@
 //! the same file (the reference code logs and ignores the others; we count them).
 
 use std::collections::HashMap;
-use std::fs::File;
-use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use geom::Point;
@@ -73,12 +71,12 @@ impl LaneMap {
     /// [`MIN_MAP_VERSION`] or none, duplicate lane tokens, or an invalid arcline path (the
     /// error names `arcline_path_3[token][i]` and what is wrong).
     pub fn open(path: &Path) -> Result<LaneMap, DataError> {
-        let file = File::open(path).map_err(|error| DataError::Read {
-            path: path.to_path_buf(),
-            error,
-        })?;
-        let raw: LaneMapFile = serde_json::from_reader(BufReader::with_capacity(1 << 20, file))
-            .map_err(|e| json_error(path, &e))?;
+        let raw: LaneMapFile = scene::json::from_file(path)
+            .map_err(|error| DataError::Read {
+                path: path.to_path_buf(),
+                error,
+            })?
+            .map_err(|e| json_error(path, e))?;
         LaneMap::from_file(path, raw)
     }
 
