@@ -661,18 +661,33 @@ pub fn render_objects(
     min_score: f64,
     device: &Device,
 ) -> Tensor<4> {
+    render_selected(
+        objects,
+        min_score,
+        [roi.rows(), roi.cols()],
+        device,
+        |boxes, channels| render_boxes(boxes, channels, roi),
+    )
+}
+
+/// The boxes of every sample scoring `>= min_score` (probabilities: the softmax of the
+/// class logits), each sample's drawn by `render(boxes, C + 1)` into `C + 1` planes of
+/// `grid`, onto `device`.
+fn render_selected(
+    objects: &ObjectOutput,
+    min_score: f64,
+    grid: [usize; 2],
+    device: &Device,
+    render: impl Fn(&[ScoredBox], usize) -> Vec<f32>,
+) -> Tensor<4> {
     let [b, m, c1] = objects.logits.dims();
     let probs = host(softmax(objects.logits.clone(), 2));
     let boxes = host(objects.boxes.clone());
-    let mut map = Vec::with_capacity(b * c1 * roi.rows() * roi.cols());
+    let mut map = Vec::with_capacity(b * c1 * grid[0] * grid[1]);
     for s in 0..b {
-        let selected = selected_boxes(&probs, &boxes, s, m, c1, min_score);
-        map.extend(render_boxes(&selected, c1, roi));
+        map.extend(render(&selected_boxes(&probs, &boxes, s, m, c1, min_score), c1));
     }
-    Tensor::from_data(
-        TensorData::new(map, [b, c1, roi.rows(), roi.cols()]),
-        device,
-    )
+    Tensor::from_data(TensorData::new(map, [b, c1, grid[0], grid[1]]), device)
 }
 
 /// The corners of a box `[u, w, long, short, angle]` of the reference code's object head
@@ -684,6 +699,7 @@ pub fn render_objects(
 pub fn reference_corners([u, w, long, short, angle]: [f32; 5]) -> [[f32; 2]; 4] {
     let (sin, cos) = (angle.sin(), angle.cos());
     let long_v = [cos * long, (sin * long).abs()];
+    // torch.sign: 0 at 0 (f32::signum would give 1).
     let sign = if cos > 0.0 {
         1.0
     } else if cos < 0.0 {
@@ -748,15 +764,9 @@ pub fn render_objects_reference(
     min_score: f64,
     device: &Device,
 ) -> Tensor<4> {
-    let [b, m, c1] = objects.logits.dims();
-    let probs = host(softmax(objects.logits.clone(), 2));
-    let boxes = host(objects.boxes.clone());
-    let mut map = Vec::with_capacity(b * c1 * grid[0] * grid[1]);
-    for s in 0..b {
-        let selected = selected_boxes(&probs, &boxes, s, m, c1, min_score);
-        map.extend(render_boxes_reference(&selected, c1, grid));
-    }
-    Tensor::from_data(TensorData::new(map, [b, c1, grid[0], grid[1]]), device)
+    render_selected(objects, min_score, grid, device, |boxes, channels| {
+        render_boxes_reference(boxes, channels, grid)
+    })
 }
 
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
