@@ -685,7 +685,10 @@ fn render_selected(
     let boxes = host(objects.boxes.clone());
     let mut map = Vec::with_capacity(b * c1 * grid[0] * grid[1]);
     for s in 0..b {
-        map.extend(render(&selected_boxes(&probs, &boxes, s, m, c1, min_score), c1));
+        map.extend(render(
+            &selected_boxes(&probs, &boxes, s, m, c1, min_score),
+            c1,
+        ));
     }
     Tensor::from_data(TensorData::new(map, [b, c1, grid[0], grid[1]]), device)
 }

@@ -586,6 +586,15 @@ impl TrainConfig {
                 format!("weights must be finite numbers >= 0, got {w}"),
             );
         }
+        let gamma = self.loss.object_focal_gamma;
+        if !(gamma.is_finite() && (0.0..=10.0).contains(&gamma)) {
+            return err(
+                "loss.object_focal_gamma",
+                format!(
+                    "must be a number in [0, 10] (0: the cross-entropy, 2: the usual focal loss), got {gamma}"
+                ),
+            );
+        }
         if self.loader.threads == 0 || self.loader.prefetch == 0 {
             return err("loader", "threads and prefetch must be at least 1".into());
         }
@@ -1002,6 +1011,10 @@ mod tests {
             (
                 "steps = 1\n[model]\npreset = \"tiny\"\n[loss]\nobject_class_weights = [3, 5, 5, 12, 12, -1]\n",
                 "loss.object_class_weights",
+            ),
+            (
+                "steps = 1\n[model]\npreset = \"tiny\"\n[loss]\nobject_focal_gamma = -1.0\n",
+                "loss.object_focal_gamma",
             ),
         ] {
             match parse(text) {

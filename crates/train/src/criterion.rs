@@ -59,6 +59,13 @@ pub struct LossWeights {
     /// (docs/model.md §2.7).
     #[config(default = "Vec::new()")]
     pub object_class_weights: Vec<f64>,
+    /// Focusing parameter `gamma` of a focal loss on the object classes (Lin et al. 2017):
+    /// each query's weighted cross-entropy times `(1 - p_t)^gamma`, `p_t` the probability of
+    /// its target class, over the same denominator. 0 (the default): the plain
+    /// cross-entropy. Easy queries (most are unmatched, and most objects cars) then count
+    /// less than the rare classes the network gets wrong.
+    #[config(default = 0.0)]
+    pub object_focal_gamma: f64,
     /// Weight of the positive pairs in the association BCE (PyTorch's `pos_weight`). About
     /// 5% of the matched pairs are edges; unbalanced, the BCE settles on the base rate and
     /// no pair passes the 0.4 threshold (recipe: 10).
@@ -320,6 +327,22 @@ fn weighted_cross_entropy(
     class_weights: &[f64],
     norm: f64,
 ) -> Tensor<1> {
+    weighted_focal_loss(logits, y, class_weights, 0.0, norm)
+}
+
+/// [`weighted_cross_entropy`] with each query's term times `(1 - p_t)^gamma` (`p_t =
+/// softmax(x_p)[y_p]`; the gradient flows through the factor too, as in the focal loss'
+/// definition); `gamma = 0` is the cross-entropy itself, computed as before.
+///
+/// # Shapes
+/// - as [`weighted_cross_entropy`]
+fn weighted_focal_loss(
+    logits: Tensor<2>,
+    y: &[usize],
+    class_weights: &[f64],
+    gamma: f64,
+    norm: f64,
+) -> Tensor<1> {
     let [p, k] = logits.dims();
     let device = logits.device();
     let mut w = vec![0f32; p * k];
@@ -327,7 +350,20 @@ fn weighted_cross_entropy(
         w[i * k + c] = class_weights[c] as f32;
     }
     let w = matrix(w, p, k, &device);
-    let nll = (log_softmax(logits, 1) * w).sum().neg();
+    let log_probs = log_softmax(logits, 1);
+    let nll = if gamma == 0.0 {
+        (log_probs * w).sum().neg()
+    } else {
+        // The weighted log-probability of each query's target `[P, 1]`, and `p_t` from the
+        // unweighted one.
+        let mut one_hot = vec![0f32; p * k];
+        for (i, &c) in y.iter().enumerate() {
+            one_hot[i * k + c] = 1.0;
+        }
+        let log_pt = (log_probs.clone() * matrix(one_hot, p, k, &device)).sum_dim(1);
+        let factor = (log_pt.exp().neg() + 1.0).powf_scalar(gamma as f32);
+        ((log_probs * w).sum_dim(1) * factor).sum().neg()
+    };
     if norm > 0.0 { nll / norm } else { nll * 0.0 }
 }
 
@@ -624,10 +660,11 @@ impl SetCriterion {
         let y = matched.class_targets(b * m, c1 - 1, |s, t| targets[s].object_classes[t]);
         let mut class_weights: Vec<f64> = (0..c1).map(|c| self.object_class_weight(c)).collect();
         class_weights[c1 - 1] = self.weights.object_no_object;
-        let class = weighted_cross_entropy(
+        let class = weighted_focal_loss(
             objects.logits.clone().reshape([b * m, c1]),
             &y,
             &class_weights,
+            self.weights.object_focal_gamma,
             norms.object_class,
         );
         if matched.len() == 0 {

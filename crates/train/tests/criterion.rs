@@ -402,6 +402,58 @@ fn three_lane_logits_train_as_the_reference_code() {
     assert!(more.values().lane_class > got.lane_class + 1e-3);
 }
 
+/// The focal loss on the object classes: each query's weighted cross-entropy times
+/// `(1 - p_t)^gamma` over the same denominator, against the scalar computation; gamma 0 is
+/// the cross-entropy; confident correct queries count less.
+#[test]
+fn the_object_focal_loss_is_the_scalar_focal_loss() {
+    let device = Device::flex().autodiff();
+    let (layer, targets) = case();
+    let t = layer.tensors(&device);
+    let plain = criterion(LossWeights::new(), false);
+    let (ce, matches) = plain.forward(&output(&t, &[]), &targets);
+    let zero = criterion(LossWeights::new().with_object_focal_gamma(0.0), false);
+    assert_eq!(
+        zero.forward(&output(&t, &[]), &targets)
+            .0
+            .values()
+            .object_class,
+        ce.values().object_class
+    );
+    let gamma = 2.0;
+    let weights = LossWeights::new().with_object_focal_gamma(gamma);
+    let focal = criterion(weights.clone(), false);
+    let (terms, focal_matches) = focal.forward(&output(&t, &[]), &targets);
+    assert_eq!(
+        matches, focal_matches,
+        "the loss does not change the matching"
+    );
+    // The scalar focal loss over the cross-entropy's denominator (the summed weights).
+    let (b, _, _, m, c1) = layer.dims();
+    let (mut num, mut den) = (0.0, 0.0);
+    for s in 0..b {
+        for q in 0..m {
+            let matched = matches[s].objects.iter().find(|p| p.0 == q);
+            let y = matched.map_or(c1 - 1, |&(_, t)| targets[s].object_classes[t]);
+            let wy = if matched.is_none() {
+                weights.object_no_object
+            } else {
+                1.0
+            };
+            let lp = log_softmax(&layer.object_logits[s][q])[y];
+            num -= wy * (1.0 - lp.exp()).powf(gamma) * lp;
+            den += wy;
+        }
+    }
+    let want = num / den;
+    let got = terms.values().object_class;
+    assert!(
+        (got - want).abs() < 1e-5 * want.abs().max(1.0),
+        "{got} vs {want}"
+    );
+    assert!(got < ce.values().object_class, "every factor is below 1");
+}
+
 /// The endpoint head's L1 (the reference code's `loss_endpoints`): the matched lanes' start
 /// and end points against the GT's first and last control points, over 4 x the GT lanes,
 /// weighted by `lane_endpoints` in the total; 0 without the head.
