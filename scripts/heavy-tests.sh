@@ -2,10 +2,10 @@
 # The heavy variants of the tests, which `cargo test --workspace` (and CI) leave out because
 # they take minutes on a 2-core machine:
 #   - crates/cli/tests/kill.rs: 100 SIGKILLs per command instead of 20 (BEVGRAPH_HEAVY_TESTS=1);
-#   - crates/data/tests/consistency.rs: many more seeds of the synthetic ground truth;
-#   - crates/data/tests/av2_log.rs: every pose of the Argoverse 2 log, not every 50th;
+#   - crates/sources/tests/consistency.rs: many more seeds of the synthetic ground truth;
+#   - crates/sources/tests/av2_log.rs: every pose of the Argoverse 2 log, not every 50th;
 #   - the #[ignore]d tests: nuScenes preparation with a real-size map
-#     (crates/data/tests/nuscenes_speed.rs) and the small preset's ONNX Runtime parity at
+#     (crates/sources/tests/nuscenes_speed.rs) and the small preset's ONNX Runtime parity at
 #     224 x 400 (crates/onnx/tests/parity.rs).
 # By default in the test profile that `cargo test --workspace` has already built (its
 # dependencies optimised); `--release` builds and runs them optimised (a build of its own),

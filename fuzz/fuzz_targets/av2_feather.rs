@@ -1,4 +1,4 @@
-//! The Argoverse 2 feather (Arrow IPC) readers: `data::av2::feather::Table` with every
+//! The Argoverse 2 feather (Arrow IPC) readers: `sources::av2::feather::Table` with every
 //! column through each typed accessor, and the log tables built on it (ego poses,
 //! annotations, calibration, lidar sweeps), each reading the fuzzer's bytes from its file.
 #![no_main]
@@ -6,8 +6,8 @@
 use std::path::Path;
 
 use bevgraph_fuzz::{put, scratch};
-use data::av2::feather::Table;
-use data::av2::log::{
+use sources::av2::feather::Table;
+use sources::av2::log::{
     ANNOTATIONS_FILE, Annotations, CameraCalibration, EXTRINSICS_FILE, EgoPoses, INTRINSICS_FILE,
     POSES_FILE, read_lidar_points,
 };

@@ -1,10 +1,10 @@
-//! The Argoverse 2 map archive reader (`data::av2::map::Av2Map::from_json`) and the
+//! The Argoverse 2 map archive reader (`sources::av2::map::Av2Map::from_json`) and the
 //! centerline of every lane it accepts (boundaries resampled by arc length).
 #![no_main]
 
 use std::path::Path;
 
-use data::av2::map::Av2Map;
+use sources::av2::map::Av2Map;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -1,12 +1,12 @@
-//! The dataset reader (`data::dataset::Dataset::open`): one input holds `dataset.json` and
+//! The dataset reader (`dataset::Dataset::open`): one input holds `dataset.json` and
 //! `samples.jsonl`, separated by a NUL byte. The images and masks that the seeds name exist
 //! (empty files: the reader checks that they are there, the image target fuzzes decoding);
 //! the seeds are exported nuScenes samples, named by `sample_token`.
 #![no_main]
 
 use bevgraph_fuzz::{put, scratch, split};
-use data::dataset::{Dataset, META_FILE, SAMPLES_FILE};
-use data::nuscenes::from_synthetic::sample_token;
+use dataset::{Dataset, META_FILE, SAMPLES_FILE};
+use sources::nuscenes::from_synthetic::sample_token;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -1,7 +1,7 @@
 //! The image path of `prepare`, `train` and `predict`: the bytes of a camera image decoded
-//! by `data::dataset::decode_image` (JPEG or PNG by content, `image`'s default memory
+//! by `dataset::decode_image` (JPEG or PNG by content, `image`'s default memory
 //! limits, cut JPEGs refused), then resized to the network's input with the filter both use;
-//! and the visibility-mask reader (`data::dataset::decode_mask_png`) on the same bytes.
+//! and the visibility-mask reader (`dataset::decode_mask_png`) on the same bytes.
 #![no_main]
 
 use image::imageops::FilterType;
@@ -11,9 +11,9 @@ use libfuzzer_sys::fuzz_target;
 const INPUT: (u32, u32) = (112, 64);
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(rgb) = data::dataset::decode_image(data) {
+    if let Ok(rgb) = dataset::decode_image(data) {
         let resized = image::imageops::resize(&rgb, INPUT.0, INPUT.1, FilterType::Triangle);
         assert_eq!(resized.dimensions(), INPUT);
     }
-    let _ = std::hint::black_box(data::dataset::decode_mask_png(data, 20, 10));
+    let _ = std::hint::black_box(dataset::decode_mask_png(data, 20, 10));
 });

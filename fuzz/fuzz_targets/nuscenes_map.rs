@@ -1,9 +1,9 @@
-//! The nuScenes map expansion reader (`data::nuscenes::lanes::LaneMap::open`): the lane
+//! The nuScenes map expansion reader (`sources::nuscenes::lanes::LaneMap::open`): the lane
 //! and lane connector layers, their arcline paths discretised, and the connectivity.
 #![no_main]
 
 use bevgraph_fuzz::{put, scratch};
-use data::nuscenes::lanes::LaneMap;
+use sources::nuscenes::lanes::LaneMap;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

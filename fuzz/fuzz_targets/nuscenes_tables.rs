@@ -1,10 +1,10 @@
-//! The nuScenes tables reader (`data::nuscenes::db::NuScenes::open`): one input holds the
+//! The nuScenes tables reader (`sources::nuscenes::db::NuScenes::open`): one input holds the
 //! ten table files that it reads, in the order of [`TABLES`], separated by NUL bytes (a
 //! missing part is an empty file); the links between records are followed and checked.
 #![no_main]
 
 use bevgraph_fuzz::{put, scratch, split};
-use data::nuscenes::db::NuScenes;
+use sources::nuscenes::db::NuScenes;
 use libfuzzer_sys::fuzz_target;
 
 /// The table files of one input, in order.

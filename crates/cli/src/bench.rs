@@ -260,9 +260,9 @@ fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
 }
 
 fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
-    use data::groundtruth::ground_truth;
-    use data::render::{encode_jpeg, render};
-    use data::worldgen::{generate_world, sample_rng};
+    use dataset::groundtruth::ground_truth;
+    use synth::render::{encode_jpeg, render};
+    use synth::worldgen::{generate_world, sample_rng};
 
     let p = crate::synth_cmd::Pipeline::new(a.size)?;
     let n = a.samples.max(1);

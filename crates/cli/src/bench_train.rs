@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use burn::prelude::*;
 use clap::Args;
-use data::dataset::Dataset;
+use dataset::Dataset;
 use serde_json::{Value, json};
 use train::SampleTargets;
 use train::config::TrainConfig;

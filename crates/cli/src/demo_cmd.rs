@@ -102,7 +102,7 @@ fn default_checkpoint() -> Option<PathBuf> {
 /// Synthesises the dataset of `synth_argv` into `dir` unless it is already there (the same
 /// seed gives the same bytes); returns whether it was reused.
 fn ensure_dataset(dir: &Path, seed: u64, samples: u64, synth_argv: &[String]) -> Result<bool> {
-    match data::dataset::Dataset::open(dir) {
+    match dataset::Dataset::open(dir) {
         Ok(ds) if ds.meta.seed == Some(seed) && ds.samples.len() as u64 == samples => Ok(true),
         Ok(_) => bail!(
             "{}: holds another dataset than seed {seed} with {samples} samples; remove it or choose another --out",
@@ -350,7 +350,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
 
     // 4. The report.
     let t0 = Instant::now();
-    let ds = data::dataset::Dataset::open(&data)?;
+    let ds = dataset::Dataset::open(&data)?;
     let model_readme = std::fs::read_to_string(checkpoint.join("README.md")).ok();
     let mut notes = Vec::new();
     if model_readme.is_none() {

@@ -151,7 +151,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     print_and_save(args, &report)?;
     if let Some(dir) = &args.report {
         let dataset = if args.gt.is_dir() {
-            Some(data::dataset::Dataset::open(&args.gt)?)
+            Some(dataset::Dataset::open(&args.gt)?)
         } else {
             None
         };
@@ -281,7 +281,7 @@ pub(crate) fn read(
 
 /// The GT scenes of a dataset directory in one split (or all), with their visibility masks.
 pub(crate) fn read_dataset(dir: &Path, split: &str) -> Result<(Vec<Scene>, Vec<Option<Mask>>)> {
-    let ds = data::dataset::Dataset::open(dir)?;
+    let ds = dataset::Dataset::open(dir)?;
     let counts = &ds.meta.counts;
     let records: Vec<_> = ds
         .samples
@@ -322,7 +322,7 @@ fn load_visibility(gt_path: &Path, gt: &[Scene]) -> Result<Vec<Option<Mask>>> {
                 let bytes = std::fs::read(&path).with_context(|| {
                     format!("{}: cannot read the visibility mask", path.display())
                 })?;
-                data::dataset::decode_mask_png(&bytes, roi.rows(), roi.cols())
+                dataset::decode_mask_png(&bytes, roi.rows(), roi.cols())
                     .map(Some)
                     .map_err(|e| anyhow::anyhow!("{}: visibility mask: {e}", path.display()))
             }

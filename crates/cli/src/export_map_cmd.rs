@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use data::dataset::Dataset;
+use dataset::Dataset;
 use maps::MapOptions;
 use scene::{ClassList, ReadOptions, Scene};
 

@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use burn::prelude::*;
 use clap::Args;
-use data::dataset::Dataset;
+use dataset::Dataset;
 use geom::{Pinhole, Roi};
 use image::RgbImage;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -745,10 +745,8 @@ pub(crate) fn network_pixels(
     resize: model::InputResize,
 ) -> Vec<f32> {
     match resize {
-        model::InputResize::Triangle => {
-            data::dataset::chw_pixels(&data::dataset::input_image(img, w, h))
-        }
-        model::InputResize::OpencvBilinear => data::dataset::opencv_bilinear_chw(img, w, h),
+        model::InputResize::Triangle => dataset::chw_pixels(&dataset::input_image(img, w, h)),
+        model::InputResize::OpencvBilinear => dataset::opencv_bilinear_chw(img, w, h),
     }
 }
 
@@ -771,7 +769,7 @@ fn predict_batch(
     let mut cameras = Vec::with_capacity(jobs.len());
     let mut originals = Vec::with_capacity(jobs.len());
     for job in jobs.iter_mut() {
-        let img = data::dataset::read_image(&job.path)?;
+        let img = dataset::read_image(&job.path)?;
         let camera = camera_for(job, img.width(), img.height());
         job.camera = Some(camera);
         pixels.extend(network_pixels(&img, wu, hu, resize));

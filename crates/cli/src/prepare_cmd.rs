@@ -1,5 +1,5 @@
 //! `bevgraph prepare nuscenes|av2`: a real dataset (tables, maps, images) to the one
-//! dataset format, through the shared resumable driver (`data::prepare`); and
+//! dataset format, through the shared resumable driver (`sources::prepare`); and
 //! `bevgraph export-nuscenes`, which writes synthetic worlds in the nuScenes format (to try
 //! and test the nuScenes path end to end).
 
@@ -8,13 +8,13 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow};
 use clap::{Args, Subcommand};
-use data::av2::{Av2Options, Av2Source};
-use data::nuscenes::from_synthetic::{ExportOptions, ExportSummary, export_synthetic};
-use data::nuscenes::source::{NuScenesOptions, NuScenesSource};
-use data::prepare::{PrepareOptions, PrepareSource, PrepareSummary, SUMMARY_FILE, run_prepare};
-use data::render::RenderConfig;
-use data::worldgen::WorldConfig;
 use indicatif::{ProgressBar, ProgressStyle};
+use sources::av2::{Av2Options, Av2Source};
+use sources::nuscenes::from_synthetic::{ExportOptions, ExportSummary, export_synthetic};
+use sources::nuscenes::source::{NuScenesOptions, NuScenesSource};
+use sources::prepare::{PrepareOptions, PrepareSource, PrepareSummary, SUMMARY_FILE, run_prepare};
+use synth::render::RenderConfig;
+use synth::worldgen::WorldConfig;
 
 pub const EXAMPLES: &str = "\
 Examples:
@@ -120,7 +120,7 @@ pub struct ExportNuscenesArgs {
     #[arg(long, default_value_t = 92, value_parser = clap::value_parser!(u8).range(1..=100))]
     pub quality: u8,
     /// Arcline fit tolerance, metres.
-    #[arg(long, default_value_t = data::nuscenes::from_synthetic::DEFAULT_TOLERANCE)]
+    #[arg(long, default_value_t = sources::nuscenes::from_synthetic::DEFAULT_TOLERANCE)]
     pub tolerance: f64,
     /// Worker threads (0: all cores).
     #[arg(long, default_value_t = 0)]

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use data::dataset::Dataset;
+use dataset::Dataset;
 use eval::per_sample::{SampleMetrics, evaluate_per_sample};
 use eval::{EvalOptions, Protocol, Report};
 use geom::{Mask, Roi};
@@ -67,7 +67,7 @@ pub fn write_with_maps(
     let ranking = rank_samples(&per, r.cap);
     let pred_by_token: HashMap<&str, &Scene> =
         r.pred.iter().map(|p| (p.token.as_str(), p)).collect();
-    let records: HashMap<&str, &data::dataset::SampleRecord> = r
+    let records: HashMap<&str, &dataset::SampleRecord> = r
         .dataset
         .iter()
         .flat_map(|d| d.samples.iter().map(|s| (s.token.as_str(), s)))

@@ -9,16 +9,16 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
-use data::dataset::{
+use dataset::groundtruth::{GtStats, ground_truth, variety};
+use dataset::{
     Dataset, DatasetMeta, DatasetWriter, GeneratorMeta, Sample, SampleRecord, split_for,
 };
-use data::groundtruth::{GtStats, ground_truth, variety};
-use data::render::{RenderConfig, encode_jpeg, render};
-use data::worldgen::{GENERATOR_VERSION, WorldConfig, generate_world, sample_rng};
 use geom::{Parametrisation, Roi};
 use image::RgbImage;
 use indicatif::{ProgressBar, ProgressStyle};
 use scene::ClassList;
+use synth::render::{RenderConfig, encode_jpeg, render};
+use synth::worldgen::{GENERATOR_VERSION, WorldConfig, generate_world, sample_rng};
 
 pub const EXAMPLES: &str = "\
 Examples:
@@ -117,13 +117,13 @@ pub struct Pipeline {
 /// One sample of the pipeline before encoding.
 pub struct Generated {
     /// The world.
-    pub world: data::world::World,
+    pub world: synth::world::World,
     /// The ego camera in it.
-    pub rig: data::world::CameraRig,
+    pub rig: synth::world::CameraRig,
     /// Its ground truth.
-    pub gt: data::groundtruth::GroundTruth,
+    pub gt: dataset::groundtruth::GroundTruth,
     /// Its camera image.
-    pub rendered: data::render::Rendered,
+    pub rendered: synth::render::Rendered,
 }
 
 impl Pipeline {

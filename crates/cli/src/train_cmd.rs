@@ -74,11 +74,11 @@ pub struct TrainArgs {
     /// train_split; a dataset of one's own whose scenes are in no split prepares as
     /// unassigned).
     #[arg(long, value_name = "SPLIT")]
-    pub train_split: Option<data::dataset::Split>,
+    pub train_split: Option<dataset::Split>,
     /// The samples to validate on (overrides the config's val_split; a split with no
     /// samples: no validation).
     #[arg(long, value_name = "SPLIT")]
-    pub val_split: Option<data::dataset::Split>,
+    pub val_split: Option<dataset::Split>,
     /// `main` trains the network; `refine` trains the refinement net on the frozen network
     /// of the finished run in --out (--config is then a configs/refine/*.toml; it writes
     /// RUN/refine/).

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use data::dataset::{Dataset, SampleRecord, decode_mask_png};
+use dataset::{Dataset, SampleRecord, decode_mask_png};
 use geom::{Mask, Roi};
 use image::{RgbImage, RgbaImage};
 use scene::{ClassList, ReadOptions, Scene};

@@ -5,8 +5,8 @@
 use std::path::Path;
 
 use crate::common::{bevgraph, ok, s};
-use data::av2::EgoPoses;
-use data::dataset::{Dataset, Split};
+use dataset::{Dataset, Split};
+use sources::av2::EgoPoses;
 
 const LOG_ID: &str = "7fab2350-7eaf-3b7e-a39d-6937a4c1bede";
 

@@ -48,7 +48,7 @@ fn predict_on_wgpu_then_eval() {
         "{stdout}"
     );
 
-    let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
+    let dataset = dataset::Dataset::open(&ds).expect("open the dataset");
     let read = |p: &std::path::Path| {
         scene::read_scenes(p, &ReadOptions::prediction(&dataset.classes))
             .expect("valid prediction scenes")

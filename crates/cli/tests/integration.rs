@@ -14,8 +14,8 @@ mod export_map_cli;
 mod kill;
 mod limits;
 mod malformed;
-// The real nuScenes frame as a data root: the data crate's test helper, shared as a file.
-#[path = "../../data/tests/nuscenes_common/mod.rs"]
+// The real nuScenes frame as a data root: the sources crate's test helper, shared as a file.
+#[path = "../../sources/tests/nuscenes_common/mod.rs"]
 mod nuscenes_common;
 mod pinned_bytes;
 mod predict_cli;

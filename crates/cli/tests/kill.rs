@@ -300,7 +300,7 @@ fn synth_killed_at_random_moments_leaves_whole_files_and_reruns_to_the_same_byte
         check_versions(&files, &[&reference], &mut |_, _| false, &context);
         if dir.join("dataset.json").exists() {
             // dataset.json is written last: the dataset is whole, and opens.
-            data::dataset::Dataset::open(&dir).unwrap_or_else(|e| panic!("{context}: {e}"));
+            dataset::Dataset::open(&dir).unwrap_or_else(|e| panic!("{context}: {e}"));
             check_complete(&files, &reference, &context);
         }
         if !killed {
@@ -409,7 +409,7 @@ fn prepare_killed_at_random_moments_resumes_to_the_same_bytes() {
             );
         }
         if dir.join("dataset.json").exists() {
-            data::dataset::Dataset::open(&dir).unwrap_or_else(|e| panic!("{context}: {e}"));
+            dataset::Dataset::open(&dir).unwrap_or_else(|e| panic!("{context}: {e}"));
         }
         if !killed {
             // The run that finished continued from the chunks of the killed ones.

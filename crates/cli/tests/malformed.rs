@@ -184,7 +184,7 @@ fn av2_log(root: &Path, case: &str) {
     for name in ["city_SE3_egovehicle.feather", "annotations.feather"] {
         std::fs::copy(src.join(name), dir.join(name)).expect("copy the test data");
     }
-    let poses = data::av2::EgoPoses::read(&src.join("city_SE3_egovehicle.feather"))
+    let poses = sources::av2::EgoPoses::read(&src.join("city_SE3_egovehicle.feather"))
         .unwrap_or_else(|e| panic!("case {case:?}: {e}"));
     let ts = poses.timestamps[poses.timestamps.len() / 2];
     let cams = dir.join("sensors/cameras/ring_front_center");

@@ -58,7 +58,7 @@ fn dataset_in_scored_predictions_out() {
     assert!(stdout.contains("predicted 2 scenes"), "{stdout}");
     assert!(stdout.contains("images/s"), "{stdout}");
 
-    let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
+    let dataset = dataset::Dataset::open(&ds).expect("open the dataset");
     let read = scene::read_scenes(&pred, &ReadOptions::prediction(&dataset.classes))
         .expect("valid prediction scenes");
     let tokens: Vec<&str> = read.scenes.iter().map(|s| s.token.as_str()).collect();
@@ -83,7 +83,7 @@ fn image_files_with_a_camera_and_errors() {
     );
     tiny_checkpoint(&ck);
     synth(&ds);
-    let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
+    let dataset = dataset::Dataset::open(&ds).expect("open the dataset");
     let record = &dataset.samples[0];
     let image = dataset.image_path(record);
     let k = record.camera;
@@ -177,7 +177,7 @@ fn calib_file_gives_each_image_its_camera() {
     let (ck, ds) = (tmp.path().join("ck"), tmp.path().join("ds"));
     tiny_checkpoint(&ck);
     synth(&ds);
-    let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
+    let dataset = dataset::Dataset::open(&ds).expect("open the dataset");
     let images: Vec<_> = dataset
         .samples
         .iter()
@@ -353,7 +353,7 @@ fn the_refinement_net_writes_semantic_maps() {
     let refine_cfg = RefineConfig::tiny().with_min_score(0.0);
     tiny_refine(&run.join("refine/last"), &refine_cfg);
     synth(&ds);
-    let dataset = data::dataset::Dataset::open(&ds).expect("open the dataset");
+    let dataset = dataset::Dataset::open(&ds).expect("open the dataset");
     let predict = |out: &Path, extra: &[&str]| predict_all(&ck, &ds, out, extra);
     let pred = tmp.path().join("pred.jsonl");
     let pictures = tmp.path().join("pictures");

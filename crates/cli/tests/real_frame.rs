@@ -13,9 +13,9 @@ use std::path::{Path, PathBuf};
 
 use crate::common::{bevgraph, eval_all, ok, predict_all_args, s};
 use crate::nuscenes_common::{build_root, frame_dir};
-use data::nuscenes::{NuScenesOptions, NuScenesSource};
-use data::prepare::{PrepareOptions, run_prepare};
 use serde_json::Value;
+use sources::nuscenes::{NuScenesOptions, NuScenesSource};
+use sources::prepare::{PrepareOptions, run_prepare};
 
 /// The committed scores of `models/demo` on the frame.
 fn committed() -> PathBuf {

@@ -358,7 +358,7 @@ fn parity() {
         let f: Vec<&str> = rest.split(',').collect();
         let (png, k, left) = (f[0], &f[1..5], f[5] == "1");
         let k: Vec<f64> = k.iter().map(|v| v.parse().expect("number")).collect();
-        let img = data::dataset::read_image(Path::new(png)).expect("image");
+        let img = dataset::read_image(Path::new(png)).expect("image");
         let camera = geom::Pinhole {
             fx: k[0],
             fy: k[1],
@@ -367,7 +367,7 @@ fn parity() {
             width: img.width(),
             height: img.height(),
         };
-        let pixels = data::dataset::opencv_bilinear_chw(&img, w as u32, h as u32);
+        let pixels = dataset::opencv_bilinear_chw(&img, w as u32, h as u32);
         let read = |file: String| -> Vec<u8> { std::fs::read(dir.join(file)).expect("tensors") };
         let (b32, b64) = (
             read(format!("reference/{name}.safetensors")),

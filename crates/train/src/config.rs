@@ -36,7 +36,7 @@
 
 use std::path::{Path, PathBuf};
 
-use data::dataset::Split;
+use dataset::Split;
 use model::{DeviceSpec, StsuConfig};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -156,7 +156,7 @@ impl Default for OptimizerConfig {
     }
 }
 
-/// The forward-motion augmentation ([`data::augment`]).
+/// The forward-motion augmentation ([`dataset::augment`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AugmentConfig {

@@ -25,7 +25,7 @@ use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 
 use burn::prelude::*;
-use data::dataset::{Dataset, SampleRecord};
+use dataset::{Dataset, SampleRecord};
 use geom::{Parametrisation, Rng, Roi};
 use model::{SampleCamera, StsuInput};
 use scene::{ClassList, Scene};
@@ -212,9 +212,9 @@ pub fn prepare_sample(
         token: record.token.clone(),
         message,
     };
-    let img = data::dataset::read_image(&path).map_err(|e| {
+    let img = dataset::read_image(&path).map_err(|e| {
         image_err(match e {
-            data::dataset::DataError::Image { message, .. } => message,
+            dataset::DataError::Image { message, .. } => message,
             other => other.to_string(),
         })
     })?;
@@ -223,19 +223,19 @@ pub fn prepare_sample(
         u32::try_from(h).map_err(|e| image_err(e.to_string()))?,
         u32::try_from(w).map_err(|e| image_err(e.to_string()))?,
     );
-    let resized = data::dataset::input_image(&img, wu, hu).into_owned();
+    let resized = dataset::input_image(&img, wu, hu).into_owned();
     let camera = record.camera.resized_to(wu, hu);
     let (image, scene) = if beta > 0.0 {
         let fit: Parametrisation = dataset.meta.bezier.parametrisation.into();
         (
-            data::augment::shift_image(&resized, &camera, record.camera_height, beta),
-            data::augment::shift_scene(&record.scene, &dataset.roi(), &camera, beta, fit),
+            dataset::augment::shift_image(&resized, &camera, record.camera_height, beta),
+            dataset::augment::shift_scene(&record.scene, &dataset.roi(), &camera, beta, fit),
         )
     } else {
         (resized, record.scene.clone())
     };
     Ok(PreparedSample {
-        pixels: data::dataset::chw_pixels(&image),
+        pixels: dataset::chw_pixels(&image),
         camera: SampleCamera {
             camera,
             height: record.camera_height,
@@ -282,7 +282,7 @@ pub fn build_batch(
         let targets =
             SampleTargets::from_scene(&s.scene, &roi, &settings.classes, settings.num_control)
                 .map_err(|e| LoaderError::Targets {
-                    path: dataset.dir.join(data::dataset::SAMPLES_FILE),
+                    path: dataset.dir.join(dataset::SAMPLES_FILE),
                     message: e.to_string(),
                 })?;
         batch.indices.push(index);

@@ -58,7 +58,7 @@ use std::time::Instant;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
-use data::dataset::Dataset;
+use dataset::Dataset;
 use geom::{BevBox, Mask, Roi};
 use model::refine::{RefineConfig, RefineInput, RefineNet};
 use model::{DeviceSpec, Stsu};
@@ -92,7 +92,7 @@ pub enum RefineError {
     Checkpoint(#[from] model::checkpoint::CheckpointError),
     /// A visibility mask.
     #[error(transparent)]
-    Data(#[from] data::dataset::DataError),
+    Data(#[from] dataset::DataError),
     /// The refine settings do not fit the main network.
     #[error("refine config {}: {message}", path.display())]
     Invalid {

@@ -18,7 +18,7 @@ use burn::lr_scheduler::module_lr_scheduler::ModuleLrScheduler;
 use burn::module::{Module, ModuleVisitor, Param, ParamGroup};
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use data::dataset::{Dataset, Split};
+use dataset::{Dataset, Split};
 use geom::Mask;
 use model::Stsu;
 use scene::Scene;
@@ -35,7 +35,7 @@ use crate::run::{BEST, LAST, RunDir, RunError, TrainState};
 pub enum TrainError {
     /// The dataset cannot be opened.
     #[error(transparent)]
-    Data(#[from] data::dataset::DataError),
+    Data(#[from] dataset::DataError),
     /// The config's device cannot be opened by this build.
     #[error(transparent)]
     Device(#[from] model::DeviceError),

@@ -60,7 +60,7 @@ fn forward_on_wgpu_equals_flex() {
     let tmp = tempfile::tempdir().expect("tmp");
     synth(tmp.path(), 4, 5);
     let cfg = without_randomness(tiny_config());
-    let ds = data::dataset::Dataset::open(tmp.path()).expect("dataset");
+    let ds = dataset::Dataset::open(tmp.path()).expect("dataset");
     let (train_idx, mut settings) = train_split(&cfg, &ds, tmp.path()).expect("split");
     settings.batch_size = 2;
     let batch = train::loader::build_batch(&ds, &train_idx, &settings, 0).expect("batch");
@@ -82,7 +82,7 @@ fn gradients_on_wgpu_equal_flex() {
     synth(tmp.path(), 4, 6);
     let mut cfg = without_randomness(tiny_config());
     cfg.batch_size = 3;
-    let ds = data::dataset::Dataset::open(tmp.path()).expect("dataset");
+    let ds = dataset::Dataset::open(tmp.path()).expect("dataset");
     let (train_idx, settings) = train_split(&cfg, &ds, tmp.path()).expect("split");
     let batch = train::loader::build_batch(&ds, &train_idx, &settings, 0).expect("batch");
     let cpu = Device::flex().autodiff();
@@ -186,7 +186,7 @@ fn trains_on_wgpu_and_the_checkpoint_loads_on_the_cpu() {
     let cpu = Device::flex();
     let (on_cpu, _) = model::checkpoint::load(&run.join("last"), &cpu).expect("loads on flex");
     let (on_gpu, _) = model::checkpoint::load(&run.join("last"), &gpu).expect("loads on wgpu");
-    let ds = data::dataset::Dataset::open(&data).expect("dataset");
+    let ds = dataset::Dataset::open(&data).expect("dataset");
     let (train_idx, settings) = train_split(&cfg, &ds, &data).expect("split");
     let batch = train::loader::build_batch(&ds, &train_idx, &settings, 0).expect("batch");
     assert_outputs_close(

@@ -275,7 +275,7 @@ fn two_workers_give_the_one_pass_gradient() {
     let data = dataset(12); // 9 train samples
     let mut cfg = without_randomness(tiny_config());
     cfg.batch_size = 5; // shards of 3 and 2 samples
-    let ds = data::dataset::Dataset::open(&data.dir).expect("dataset");
+    let ds = dataset::Dataset::open(&data.dir).expect("dataset");
     let (train_idx, settings) = train_split(&cfg, &ds, &data.dir).expect("split");
     let batch = train::loader::build_batch(&ds, &train_idx, &settings, 0).expect("batch");
     assert_eq!(batch.len(), 5);

@@ -286,7 +286,7 @@ fn projection_follows_pitch_and_roll() {
 
 #[test]
 fn ground_plane_matches_the_camera_rig() {
-    use data::world::CameraRig;
+    use synth::world::CameraRig;
     let mut rng = geom::Rng::new(7);
     for _ in 0..100 {
         let rig = CameraRig {

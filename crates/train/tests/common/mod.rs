@@ -2,12 +2,12 @@
 
 use std::path::Path;
 
-use data::dataset::{DatasetMeta, DatasetWriter, Sample, split_for};
-use data::groundtruth::ground_truth;
-use data::render::{RenderConfig, encode_jpeg, render};
-use data::worldgen::{WorldConfig, generate_world, sample_rng};
+use dataset::groundtruth::ground_truth;
+use dataset::{DatasetMeta, DatasetWriter, Sample, split_for};
 use geom::{Parametrisation, Roi};
 use scene::ClassList;
+use synth::render::{RenderConfig, encode_jpeg, render};
+use synth::worldgen::{WorldConfig, generate_world, sample_rng};
 use train::config::{Duration, TrainConfig};
 use train::trainer::TrainOptions;
 
