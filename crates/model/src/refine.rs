@@ -968,7 +968,14 @@ pub fn load(dir: &Path, device: &Device) -> Result<(RefineNet, RefineConfig), Ch
         message,
     };
     let text = crate::config::with_additions(&text, &REFINE_CONFIG_ADDITIONS);
-    let config = RefineConfig::load_binary(&text).map_err(|e| config_err(e.to_string()))?;
+    let (config, unknown) = scene::json::from_slice_reporting_unknown::<RefineConfig>(&text, "");
+    if !unknown.is_empty() {
+        return Err(config_err(format!(
+            "settings this bevgraph does not know: {} (a refinement net of a newer bevgraph, or an edited config?)",
+            unknown.join(", ")
+        )));
+    }
+    let config = config.map_err(|e| config_err(e.to_string()))?;
     config.validate().map_err(|e| config_err(e.to_string()))?;
     let mut net = config.init(device);
     read_weights(&mut net, weights_path)?;

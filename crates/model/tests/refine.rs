@@ -565,4 +565,14 @@ fn older_refine_configs_read_as_ours() {
     let (_, back) = refine::load(dir.path(), &dev).expect("an older config loads");
     assert_eq!(back.inputs, refine::RefineInputs::Bevgraph);
     assert_eq!(back.fixed_camera_height, None);
+    // A setting no field reads is refused by name, not left at its default.
+    v["box_shortcutt"] = false.into();
+    std::fs::write(&path, v.to_string()).expect("write");
+    let err = refine::load(dir.path(), &dev)
+        .expect_err("unknown setting")
+        .to_string();
+    assert!(
+        err.contains("refine.json") && err.contains("does not know: box_shortcutt"),
+        "{err}"
+    );
 }

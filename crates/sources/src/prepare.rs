@@ -281,12 +281,12 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, DataError> 
         path: path.to_path_buf(),
         error,
     })?;
-    serde_json::from_str(&text).map_err(|e| DataError::Invalid {
+    scene::json::from_str(&text).map_err(|e| DataError::Invalid {
         path: path.to_path_buf(),
-        line: Some(e.line()),
-        column: Some(e.column()),
-        field: String::new(),
-        message: e.to_string(),
+        line: Some(e.line),
+        column: Some(e.column),
+        field: e.field,
+        message: e.message,
     })
 }
 

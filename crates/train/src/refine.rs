@@ -214,7 +214,7 @@ impl RefineTrainConfig {
         let cfg: Self = if path.extension().is_some_and(|e| e == "toml") {
             toml::from_str(&text).map_err(|e| parse(e.to_string()))?
         } else {
-            serde_json::from_str(&text).map_err(|e| parse(e.to_string()))?
+            scene::json::from_str(&text).map_err(|e| parse(e.to_string()))?
         };
         cfg.validate()
             .map_err(|(key, message)| ConfigError::Invalid {

@@ -287,7 +287,7 @@ impl RunDir {
     pub fn load_state(&self, name: &str) -> Result<TrainState, RunError> {
         let p = self.path(name).join(STATE_FILE);
         let text = std::fs::read_to_string(&p).map_err(|e| io(&p, e))?;
-        serde_json::from_str(&text).map_err(|e| RunError::Invalid {
+        scene::json::from_str(&text).map_err(|e| RunError::Invalid {
             path: p,
             message: e.to_string(),
         })
