@@ -15,7 +15,8 @@ pub struct JsonError {
     pub line: usize,
     /// 1-based column in bytes (0 when none).
     pub column: usize,
-    /// The field path ([`field_path`]; empty at the top level).
+    /// The field path, `a.b[2].c` (empty at the top level; a missing field is named in its
+    /// object; a cut text names the value it ends in).
     pub field: String,
     /// serde_json's message without its " at line L column C".
     pub message: String,
@@ -67,7 +68,7 @@ impl std::error::Error for JsonError {}
 /// end of its object, so for the message "missing field `x`" the path names `x` in that
 /// object (`lanes[7].successors`). A text that ends early names the value it ends in (the
 /// array or object cut, not an element after its last).
-pub fn field_path(path: &Path, message: &str) -> String {
+fn field_path(path: &Path, message: &str) -> String {
     let mut out = String::new();
     let key = |out: &mut String, k: &str| {
         if !out.is_empty() {
@@ -104,7 +105,7 @@ pub fn field_path(path: &Path, message: &str) -> String {
 ///
 /// # Errors
 /// The [`JsonError`] of the first problem.
-pub fn deserialize_seed_tracked<'de, R, S>(
+fn deserialize_seed_tracked<'de, R, S>(
     mut de: serde_json::Deserializer<R>,
     seed: S,
 ) -> Result<S::Value, JsonError>
@@ -156,19 +157,6 @@ pub fn from_str<T: DeserializeOwned>(text: &str) -> Result<T, JsonError> {
     deserialize_seed_plain(serde_json::Deserializer::from_str(text), seed).map_err(|e| {
         explain(&e, || {
             deserialize_seed_tracked(serde_json::Deserializer::from_str(text), seed)
-        })
-    })
-}
-
-/// `T` from JSON bytes.
-///
-/// # Errors
-/// The [`JsonError`] of the first problem.
-pub fn from_slice<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, JsonError> {
-    let seed = std::marker::PhantomData::<T>;
-    deserialize_seed_plain(serde_json::Deserializer::from_slice(bytes), seed).map_err(|e| {
-        explain(&e, || {
-            deserialize_seed_tracked(serde_json::Deserializer::from_slice(bytes), seed)
         })
     })
 }
