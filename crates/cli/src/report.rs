@@ -1,5 +1,5 @@
 //! The HTML report of `bevgraph eval --report` and `bevgraph demo`: per-sample metrics,
-//! the samples to draw with their camera images, then [`viz::report::write_report`].
+//! the samples to draw with their camera images, then [`::report::write_report`].
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -11,7 +11,7 @@ use eval::{EvalOptions, Protocol, Report};
 use geom::{Mask, Roi};
 use scene::Scene;
 use viz::Ground;
-use viz::report::{
+use ::report::{
     CameraView, PaperNumbers, ReportFiles, ReportPage, SampleSection, SampleView, rank_samples,
 };
 
@@ -144,13 +144,13 @@ pub fn write_with_maps(
         sections,
         roi: r.dataset.map_or_else(Roi::default, Dataset::roi),
     };
-    viz::report::write_report(dir, &page)
+    ::report::write_report(dir, &page)
         .with_context(|| format!("writing the report into {}", dir.display()))
 }
 
 /// Prints the headline numbers as the report shows them.
 pub fn print_headline(stsu: Option<&Report>, openlane: Option<&Report>) {
-    let heads = viz::report::headline(stsu, openlane);
+    let heads = ::report::headline(stsu, openlane);
     let width = heads.iter().map(|h| h.name.len()).max().unwrap_or(0);
     for h in heads {
         crate::outln!("  {:<width$}  {:>6} %  {}", h.name, h.value, h.what);

@@ -47,7 +47,6 @@ mod compose;
 mod font;
 mod overlay;
 pub mod palette;
-pub mod report;
 mod select;
 
 #[cfg(test)]

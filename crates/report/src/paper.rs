@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 
 use serde::Deserialize;
 
-const PAPER_NUMBERS: &str = include_str!("../../../../configs/eval/paper-numbers.toml");
+const PAPER_NUMBERS: &str = include_str!("../../../configs/eval/paper-numbers.toml");
 
 /// A paper-numbers file that does not parse.
 #[derive(Debug, thiserror::Error)]

@@ -31,7 +31,7 @@ pub use html::escape;
 pub use paper::{PaperError, PaperLanes, PaperNumbers, PaperObjects};
 pub use rank::{Ranking, rank_samples};
 
-use crate::{BevStyle, Ground, OverlayStyle, Selection, draw_bev, project_scene_onto_image};
+use viz::{BevStyle, Ground, OverlayStyle, Selection, draw_bev, project_scene_onto_image};
 use html::{Row, table};
 use svg::{Chart, Series};
 
@@ -701,20 +701,20 @@ fn metrics_line(m: &SampleMetrics) -> String {
 }
 
 fn legend(s: &mut String, classes: &[String]) {
-    let sw = |c: crate::palette::Rgb| format!("rgb({},{},{})", c[0], c[1], c[2]);
+    let sw = |c: viz::palette::Rgb| format!("rgb({},{},{})", c[0], c[1], c[2]);
     s.push_str("<div class=\"legend-row\" id=\"legend\">");
     let _ = write!(
         s,
         "<span><span class=\"sw\" style=\"background:{}\"></span>centerline start</span><span><span class=\"sw\" style=\"background:{}\"></span>centerline end (traffic flows start → end)</span><span><span class=\"sw box\" style=\"background:{}\"></span>successor edge where an end and the next start do not meet</span>",
-        sw(crate::palette::START),
-        sw(crate::palette::END),
-        sw(crate::palette::EDGE)
+        sw(viz::palette::START),
+        sw(viz::palette::END),
+        sw(viz::palette::EDGE)
     );
     for c in classes {
         let _ = write!(
             s,
             "<span><span class=\"sw box\" style=\"background:{}\"></span>{}</span>",
-            sw(crate::palette::class(c)),
+            sw(viz::palette::class(c)),
             escape(c)
         );
     }
