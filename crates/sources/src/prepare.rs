@@ -359,6 +359,47 @@ pub fn run_prepare(
     };
     let meta = source.meta();
     let classes = meta.check(&out.join(META_FILE))?;
+    let keys = unique_keys(source)?;
+    let state = RunState {
+        state_version: STATE_VERSION,
+        source: source.name().to_owned(),
+        meta: meta.clone(),
+        keys: keys.len(),
+        keys_hash: keys_hash(&keys),
+        chunk_size: options.chunk_size,
+        verify_images: options.verify_images,
+    };
+    let state_dir = out.join(STATE_DIR);
+    if let Some(done) = start_or_resume(out, &state, options)? {
+        return Ok(done);
+    }
+    let chunks: Vec<&[String]> = keys.chunks(options.chunk_size).collect();
+    let pending: Vec<usize> = (0..chunks.len())
+        .filter(|&c| !part_path(&state_dir, c).is_file())
+        .collect();
+    let run = ChunkRun {
+        source,
+        out,
+        meta: &meta,
+        classes: &classes,
+        options,
+        chunks: &chunks,
+    };
+    run.prepare(&pending, progress)?;
+    let mut summary = PrepareSummary::new(source.name(), &classes);
+    summary.chunks = chunks.len();
+    summary.chunks_reused = chunks.len() - pending.len();
+    let records = merge_parts(&state_dir, chunks.len(), out, &classes, &mut summary)?;
+    summary.splits = count_splits(&records);
+    let mut meta = meta;
+    write_index(out, &mut meta, &records)?;
+    write_json(&out.join(SUMMARY_FILE), &summary)?;
+    remove_parts(&state_dir, chunks.len())?;
+    Ok(summary)
+}
+
+/// The source's sample keys; a key listed twice is an error.
+fn unique_keys(source: &dyn PrepareSource) -> Result<Vec<String>, DataError> {
     let keys = source.sample_keys();
     let mut seen = BTreeSet::new();
     for k in &keys {
@@ -369,15 +410,17 @@ pub fn run_prepare(
             });
         }
     }
-    let state = RunState {
-        state_version: STATE_VERSION,
-        source: source.name().to_owned(),
-        meta: meta.clone(),
-        keys: keys.len(),
-        keys_hash: keys_hash(&keys),
-        chunk_size: options.chunk_size,
-        verify_images: options.verify_images,
-    };
+    Ok(keys)
+}
+
+/// Compares `out`'s state file with the run `state` and decides: the summary of the same
+/// run already finished (`Some`), or go on (`None`) after clearing a different run's files
+/// (with `restart`), with the directories made and the state file written.
+fn start_or_resume(
+    out: &Path,
+    state: &RunState,
+    options: &PrepareOptions,
+) -> Result<Option<PrepareSummary>, DataError> {
     let state_dir = out.join(STATE_DIR);
     let state_path = state_dir.join(STATE_FILE);
     let old: Option<RunState> = if state_path.is_file() {
@@ -389,7 +432,7 @@ pub fn run_prepare(
     let has_dataset = out.join(META_FILE).exists() || out.join(SAMPLES_FILE).exists();
     match (&old, state_path.exists()) {
         (Some(o), _) => {
-            if let Some(what) = o.differs_in(&state) {
+            if let Some(what) = o.differs_in(state) {
                 if !options.restart {
                     return Err(other_run(&state_path, what));
                 }
@@ -397,11 +440,11 @@ pub fn run_prepare(
             } else if out.join(SUMMARY_FILE).is_file() && has_dataset {
                 let mut s: PrepareSummary = read_json(&out.join(SUMMARY_FILE))?;
                 s.already_done = true;
-                s.chunks = keys.len().div_ceil(options.chunk_size);
+                s.chunks = state.keys.div_ceil(options.chunk_size);
                 s.chunks_reused = s.chunks;
                 // A run killed after its summary, before its part files were removed.
                 remove_parts(&state_dir, s.chunks)?;
-                return Ok(s);
+                return Ok(Some(s));
             }
         }
         (None, true) => {
@@ -423,76 +466,183 @@ pub fn run_prepare(
             }
         }
     }
-    for d in [state_dir.clone(), out.join("images"), out.join("masks")] {
+    for d in [state_dir, out.join("images"), out.join("masks")] {
         std::fs::create_dir_all(&d).map_err(|error| DataError::Write { path: d, error })?;
     }
-    write_json(&state_path, &state)?;
+    write_json(&state_path, state)?;
+    Ok(None)
+}
 
-    let chunks: Vec<&[String]> = keys.chunks(options.chunk_size).collect();
-    let pending: Vec<usize> = (0..chunks.len())
-        .filter(|&c| !part_path(&state_dir, c).is_file())
-        .collect();
-    let done = AtomicUsize::new(
-        (0..chunks.len())
-            .filter(|c| !pending.contains(c))
-            .map(|c| chunks[c].len())
-            .sum(),
-    );
-    let total = keys.len();
-    progress(done.load(Ordering::Relaxed), total);
-    let next = AtomicUsize::new(0);
-    let stop = AtomicBool::new(false);
-    let first_error: Mutex<Option<(usize, DataError)>> = Mutex::new(None);
-    let worker = || {
-        loop {
-            if stop.load(Ordering::Relaxed) {
-                return;
-            }
-            let i = next.fetch_add(1, Ordering::Relaxed);
-            let Some(&chunk) = pending.get(i) else {
-                return;
-            };
-            let result = prepare_chunk(
-                source,
-                out,
-                &meta,
-                &classes,
-                options,
-                chunks[chunk],
-                &part_path(&state_dir, chunk),
-                &|| progress(done.fetch_add(1, Ordering::Relaxed) + 1, total),
-            );
-            if let Err(e) = result {
-                stop.store(true, Ordering::Relaxed);
-                let mut slot = first_error.lock().unwrap_or_else(|p| p.into_inner());
-                // Keep the error of the earliest chunk, so the message does not depend on
-                // the thread count.
-                if slot.as_ref().is_none_or(|(c, _)| chunk < *c) {
-                    *slot = Some((chunk, e));
+/// What every chunk of a run shares.
+struct ChunkRun<'a> {
+    source: &'a dyn PrepareSource,
+    out: &'a Path,
+    meta: &'a DatasetMeta,
+    classes: &'a ClassList,
+    options: &'a PrepareOptions,
+    chunks: &'a [&'a [String]],
+}
+
+impl ChunkRun<'_> {
+    /// Prepares the `pending` chunks on `options.threads` threads, each into its part file.
+    /// After a failure no new chunk starts; the error of the earliest failed chunk is
+    /// returned, so the message does not depend on the thread count.
+    fn prepare(
+        &self,
+        pending: &[usize],
+        progress: &(dyn Fn(usize, usize) + Sync),
+    ) -> Result<(), DataError> {
+        let state_dir = self.out.join(STATE_DIR);
+        let total: usize = self.chunks.iter().map(|c| c.len()).sum();
+        let done = AtomicUsize::new(
+            (0..self.chunks.len())
+                .filter(|c| !pending.contains(c))
+                .map(|c| self.chunks[c].len())
+                .sum(),
+        );
+        progress(done.load(Ordering::Relaxed), total);
+        let next = AtomicUsize::new(0);
+        let stop = AtomicBool::new(false);
+        let first_error: Mutex<Option<(usize, DataError)>> = Mutex::new(None);
+        let worker = || {
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    return;
                 }
-                return;
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&chunk) = pending.get(i) else {
+                    return;
+                };
+                let result = self.chunk(self.chunks[chunk], &part_path(&state_dir, chunk), &|| {
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, total)
+                });
+                if let Err(e) = result {
+                    stop.store(true, Ordering::Relaxed);
+                    let mut slot = first_error.lock().unwrap_or_else(|p| p.into_inner());
+                    if slot.as_ref().is_none_or(|(c, _)| chunk < *c) {
+                        *slot = Some((chunk, e));
+                    }
+                    return;
+                }
             }
+        };
+        let workers = self.options.threads.min(pending.len()).max(1);
+        std::thread::scope(|s| {
+            for _ in 1..workers {
+                s.spawn(worker);
+            }
+            worker();
+        });
+        match first_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            Some((_, e)) => Err(e),
+            None => Ok(()),
         }
-    };
-    let workers = options.threads.min(pending.len()).max(1);
-    std::thread::scope(|s| {
-        for _ in 1..workers {
-            s.spawn(worker);
-        }
-        worker();
-    });
-    if let Some((_, e)) = first_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
-        return Err(e);
     }
 
-    // Merge the parts in key order.
-    let mut summary = PrepareSummary::new(source.name(), &classes);
-    summary.chunks = chunks.len();
-    summary.chunks_reused = chunks.len() - pending.len();
-    let mut records: Vec<SampleRecord> = Vec::with_capacity(keys.len());
+    /// Prepares the samples of one chunk and writes its part file.
+    fn chunk(&self, keys: &[String], part: &Path, tick: &dyn Fn()) -> Result<(), DataError> {
+        let mut lines = String::new();
+        for key in keys {
+            let skip = match self.source.prepare(key)? {
+                SampleOutcome::Skipped { key, reason } => SkippedSample {
+                    key,
+                    reason,
+                    detail: None,
+                },
+                SampleOutcome::Ready(p) => match self.write_sample(key, p)? {
+                    Ok(record) => {
+                        lines.push_str(&record.to_json_line());
+                        lines.push('\n');
+                        tick();
+                        continue;
+                    }
+                    Err(skip) => skip,
+                },
+            };
+            let line = serde_json::to_string(&SkipLine { skipped: skip }).map_err(|e| {
+                DataError::Image {
+                    path: part.to_path_buf(),
+                    message: e.to_string(),
+                }
+            })?;
+            lines.push_str(&line);
+            lines.push('\n');
+            tick();
+        }
+        scene::write_bytes_atomic(part, lines.as_bytes())?;
+        Ok(())
+    }
+
+    /// Reads and checks the image of `p` and stores the sample; a missing or undecodable
+    /// image is a skip.
+    fn write_sample(
+        &self,
+        key: &str,
+        p: PreparedSample,
+    ) -> Result<Result<SampleRecord, SkippedSample>, DataError> {
+        let skip = |reason: &str, detail: String| {
+            Ok(Err(SkippedSample {
+                key: key.to_owned(),
+                reason: reason.to_owned(),
+                detail: Some(detail),
+            }))
+        };
+        let bytes = match std::fs::read(&p.image) {
+            Ok(b) => b,
+            Err(e) => return skip(SKIP_IMAGE_MISSING, format!("{}: {e}", p.image.display())),
+        };
+        let size = match image_size(&bytes, self.options.verify_images) {
+            Ok(s) => s,
+            Err(e) => return skip(SKIP_IMAGE_CORRUPT, format!("{}: {e}", p.image.display())),
+        };
+        if size != (p.camera.width, p.camera.height) {
+            return Err(DataError::BadSample {
+                token: p.token,
+                message: format!(
+                    "{} is {} x {} pixels, the camera says {} x {}",
+                    p.image.display(),
+                    size.0,
+                    size.1,
+                    p.camera.width,
+                    p.camera.height
+                ),
+            });
+        }
+        let sample = Sample {
+            token: p.token,
+            split: p.split,
+            camera: p.camera,
+            camera_height: p.camera_height,
+            pitch: p.pitch,
+            roll: p.roll,
+            left_hand_traffic: p.left_hand_traffic,
+            scene: p.scene,
+        };
+        store_sample(
+            self.out,
+            self.meta,
+            self.classes,
+            sample,
+            &bytes,
+            p.visibility.as_ref(),
+        )
+        .map(Ok)
+    }
+}
+
+/// Reads the part files of `chunks` chunks in key order into the dataset's records,
+/// counting samples and skips into `summary`; two samples with one token are an error.
+fn merge_parts(
+    state_dir: &Path,
+    chunks: usize,
+    out: &Path,
+    classes: &ClassList,
+    summary: &mut PrepareSummary,
+) -> Result<Vec<SampleRecord>, DataError> {
+    let mut records: Vec<SampleRecord> = Vec::new();
     let mut tokens: BTreeMap<String, String> = BTreeMap::new();
-    for c in 0..chunks.len() {
-        let path = part_path(&state_dir, c);
+    for c in 0..chunks {
+        let path = part_path(state_dir, c);
         let text = std::fs::read_to_string(&path).map_err(|error| DataError::Read {
             path: path.clone(),
             error,
@@ -509,7 +659,7 @@ pub fn run_prepare(
                 summary.add_skip(s.skipped);
                 continue;
             }
-            let r = parse_record_line(line, &path, k + 1, out, &classes)?;
+            let r = parse_record_line(line, &path, k + 1, out, classes)?;
             if let Some(first) = tokens.insert(r.token.clone(), path.display().to_string()) {
                 return Err(DataError::BadSample {
                     token: r.token,
@@ -522,12 +672,7 @@ pub fn run_prepare(
             records.push(r);
         }
     }
-    summary.splits = count_splits(&records);
-    let mut meta = meta;
-    write_index(out, &mut meta, &records)?;
-    write_json(&out.join(SUMMARY_FILE), &summary)?;
-    remove_parts(&state_dir, chunks.len())?;
-    Ok(summary)
+    Ok(records)
 }
 
 /// Removes the part files of a run of `chunks` chunks (the merge has read them).
@@ -536,99 +681,6 @@ fn remove_parts(state_dir: &Path, chunks: usize) -> Result<(), DataError> {
         remove_if_exists(&part_path(state_dir, c), false)?;
     }
     Ok(())
-}
-
-/// Prepares the samples of one chunk and writes its part file.
-fn prepare_chunk(
-    source: &dyn PrepareSource,
-    out: &Path,
-    meta: &DatasetMeta,
-    classes: &ClassList,
-    options: &PrepareOptions,
-    keys: &[String],
-    part: &Path,
-    tick: &dyn Fn(),
-) -> Result<(), DataError> {
-    let mut lines = String::new();
-    for key in keys {
-        let skip = match source.prepare(key)? {
-            SampleOutcome::Skipped { key, reason } => SkippedSample {
-                key,
-                reason,
-                detail: None,
-            },
-            SampleOutcome::Ready(p) => match write_sample(out, meta, classes, options, key, p)? {
-                Ok(record) => {
-                    lines.push_str(&record.to_json_line());
-                    lines.push('\n');
-                    tick();
-                    continue;
-                }
-                Err(skip) => skip,
-            },
-        };
-        let line =
-            serde_json::to_string(&SkipLine { skipped: skip }).map_err(|e| DataError::Image {
-                path: part.to_path_buf(),
-                message: e.to_string(),
-            })?;
-        lines.push_str(&line);
-        lines.push('\n');
-        tick();
-    }
-    scene::write_bytes_atomic(part, lines.as_bytes())?;
-    Ok(())
-}
-
-/// Reads and checks the image of `p` and stores the sample; a missing or undecodable
-/// image is a skip.
-fn write_sample(
-    out: &Path,
-    meta: &DatasetMeta,
-    classes: &ClassList,
-    options: &PrepareOptions,
-    key: &str,
-    p: PreparedSample,
-) -> Result<Result<SampleRecord, SkippedSample>, DataError> {
-    let skip = |reason: &str, detail: String| {
-        Ok(Err(SkippedSample {
-            key: key.to_owned(),
-            reason: reason.to_owned(),
-            detail: Some(detail),
-        }))
-    };
-    let bytes = match std::fs::read(&p.image) {
-        Ok(b) => b,
-        Err(e) => return skip(SKIP_IMAGE_MISSING, format!("{}: {e}", p.image.display())),
-    };
-    let size = match image_size(&bytes, options.verify_images) {
-        Ok(s) => s,
-        Err(e) => return skip(SKIP_IMAGE_CORRUPT, format!("{}: {e}", p.image.display())),
-    };
-    if size != (p.camera.width, p.camera.height) {
-        return Err(DataError::BadSample {
-            token: p.token,
-            message: format!(
-                "{} is {} x {} pixels, the camera says {} x {}",
-                p.image.display(),
-                size.0,
-                size.1,
-                p.camera.width,
-                p.camera.height
-            ),
-        });
-    }
-    let sample = Sample {
-        token: p.token,
-        split: p.split,
-        camera: p.camera,
-        camera_height: p.camera_height,
-        pitch: p.pitch,
-        roll: p.roll,
-        left_hand_traffic: p.left_hand_traffic,
-        scene: p.scene,
-    };
-    store_sample(out, meta, classes, sample, &bytes, p.visibility.as_ref()).map(Ok)
 }
 
 /// The size of encoded PNG or JPEG bytes: from the header, or by decoding all of it.

@@ -592,8 +592,35 @@ pub fn export_synthetic(
     for d in [&table_dir, &image_dir, &map_dir.join("expansion")] {
         mkdir(d)?;
     }
+    let worlds = generate_all(opts, progress)?;
+    let layout = Layout::new(&worlds, opts)?;
+    let tables = Tables::new(&worlds, &layout, opts)?;
+    for (g, data) in worlds.iter().zip(&tables.sample_data) {
+        if let Some(jpeg) = &g.jpeg {
+            scene::write_bytes_atomic(&dataroot.join(&data.filename), jpeg)?;
+        }
+    }
+    tables.write(&table_dir)?;
+    let mask = placeholder_mask()?;
+    for r in &tables.map_records {
+        scene::write_bytes_atomic(&dataroot.join(&r.filename), &mask)?;
+    }
+    let max_fit_error = layout.max_fit_error;
+    Ok(ExportSummary {
+        version,
+        samples: opts.samples,
+        annotations: tables.annotations.len(),
+        locations: layout.write_maps(&map_dir.join("expansion"))?,
+        max_fit_error,
+    })
+}
 
-    // 1. Generate (and render) every world in parallel.
+/// Generates (and renders) the `samples + map_worlds` worlds on `opts.threads` threads, in
+/// index order; after a world fails, no new one starts and its error is returned.
+fn generate_all(
+    opts: &ExportOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Vec<Generated>, DataError> {
     let total = opts.samples + opts.map_worlds;
     let slots: Vec<Mutex<Option<Result<Generated, DataError>>>> =
         (0..total).map(|_| Mutex::new(None)).collect();
@@ -634,124 +661,219 @@ pub fn export_synthetic(
             })??;
         worlds.push(g);
     }
+    Ok(worlds)
+}
 
-    // 2. Lay the worlds out on each location's map.
-    let extent = worlds.iter().map(world_extent).fold(0.0, f64::max);
-    let cell = 2.0 * extent + 2.0 * NEAR_DISTANCE + 10.0;
-    let mut maps: BTreeMap<&'static str, LocationMap> = BTreeMap::new();
-    let mut offsets: Vec<Point> = Vec::with_capacity(total);
-    let location_of = |g: &Generated| {
-        if g.world.left_hand_traffic {
-            LEFT_HAND_LOCATION
-        } else {
-            RIGHT_HAND_LOCATION
-        }
-    };
-    let mut per_location: BTreeMap<&'static str, usize> = BTreeMap::new();
-    for g in &worlds {
-        *per_location.entry(location_of(g)).or_insert(0) += 1;
+/// The location a world's map goes to (by its traffic side).
+fn location_of(g: &Generated) -> &'static str {
+    if g.world.left_hand_traffic {
+        LEFT_HAND_LOCATION
+    } else {
+        RIGHT_HAND_LOCATION
     }
-    let mut placed: BTreeMap<&'static str, usize> = BTreeMap::new();
-    let mut max_fit_error: f64 = 0.0;
-    for (i, g) in worlds.iter().enumerate() {
-        let loc = location_of(g);
-        let k = placed.entry(loc).or_insert(0);
-        let cols = (per_location[loc] as f64).sqrt().ceil().max(1.0) as usize;
-        let offset = [
-            cell / 2.0 + (*k % cols) as f64 * cell,
-            cell / 2.0 + (*k / cols) as f64 * cell,
-        ];
-        *k += 1;
-        offsets.push(offset);
-        let m = maps.entry(loc).or_default();
-        let err = m
-            .add_world(&g.world, offset, opts.tolerance)
-            .map_err(|message| DataError::BadSample {
-                token: format!("world {i}"),
-                message,
-            })?;
-        max_fit_error = max_fit_error.max(err);
-        if i < opts.samples {
-            m.summary.samples += 1;
+}
+
+/// The worlds laid out on their locations' maps: world `k` of a location in the `k`-th cell
+/// of a square grid of cells `cell` metres wide.
+struct Layout {
+    /// Per location, in name order.
+    maps: BTreeMap<&'static str, LocationMap>,
+    /// Per world, its translation on its location's map.
+    offsets: Vec<Point>,
+    /// The grid's cell size (metres).
+    cell: f64,
+    /// The largest arcline fit error of all lanes (metres).
+    max_fit_error: f64,
+}
+
+impl Layout {
+    /// Places every world and adds its lanes to its location's map.
+    fn new(worlds: &[Generated], opts: &ExportOptions) -> Result<Layout, DataError> {
+        let extent = worlds.iter().map(world_extent).fold(0.0, f64::max);
+        let cell = 2.0 * extent + 2.0 * NEAR_DISTANCE + 10.0;
+        let mut per_location: BTreeMap<&'static str, usize> = BTreeMap::new();
+        for g in worlds {
+            *per_location.entry(location_of(g)).or_insert(0) += 1;
         }
+        let mut layout = Layout {
+            maps: BTreeMap::new(),
+            offsets: Vec::with_capacity(worlds.len()),
+            cell,
+            max_fit_error: 0.0,
+        };
+        let mut placed: BTreeMap<&'static str, usize> = BTreeMap::new();
+        for (i, g) in worlds.iter().enumerate() {
+            let loc = location_of(g);
+            let k = placed.entry(loc).or_insert(0);
+            let cols = (per_location[loc] as f64).sqrt().ceil().max(1.0) as usize;
+            let offset = [
+                cell / 2.0 + (*k % cols) as f64 * cell,
+                cell / 2.0 + (*k / cols) as f64 * cell,
+            ];
+            *k += 1;
+            layout.offsets.push(offset);
+            let m = layout.maps.entry(loc).or_default();
+            let err = m
+                .add_world(&g.world, offset, opts.tolerance)
+                .map_err(|message| DataError::BadSample {
+                    token: format!("world {i}"),
+                    message,
+                })?;
+            layout.max_fit_error = layout.max_fit_error.max(err);
+            if i < opts.samples {
+                m.summary.samples += 1;
+            }
+        }
+        Ok(layout)
     }
 
-    // 3. Tables.
-    let sensor_token = token(T_SENSOR, 0);
-    let classes = scene::ClassList::nuscenes_reference();
-    let categories: Vec<CategoryRecord> = classes
-        .names()
-        .iter()
-        .enumerate()
-        .filter_map(|(k, c)| {
-            category_of(c).map(|name| CategoryRecord {
-                token: token(T_CATEGORY, k),
-                name: name.into(),
-                description: format!("bevgraph synthetic {c}"),
-                index: None,
-            })
-        })
-        .collect();
-    let category_token = |class: &str| -> Option<String> {
-        let name = category_of(class)?;
-        categories
+    /// Writes `<location>.json` (map expansion 1.3) per location into `dir`; returns their
+    /// summaries in name order.
+    fn write_maps(self, dir: &Path) -> Result<Vec<LocationSummary>, DataError> {
+        let mut summaries = Vec::with_capacity(self.maps.len());
+        for (loc, mut m) in self.maps {
+            m.map.version = "1.3".into();
+            let (mx, my) = m
+                .map
+                .node
+                .iter()
+                .fold((0.0f64, 0.0f64), |(x, y), n| (x.max(n.x), y.max(n.y)));
+            m.map.canvas_edge = [mx + self.cell / 2.0, my + self.cell / 2.0];
+            write_json(&dir.join(format!("{loc}.json")), &m.map)?;
+            m.summary.location = loc.into();
+            summaries.push(m.summary);
+        }
+        Ok(summaries)
+    }
+}
+
+/// The 13 nuScenes tables of an export.
+struct Tables {
+    categories: Vec<CategoryRecord>,
+    logs: Vec<LogRecord>,
+    map_records: Vec<MapRecord>,
+    sensors: Vec<SensorRecord>,
+    visibility: Vec<VisibilityRecord>,
+    scenes: Vec<SceneRecord>,
+    samples: Vec<SampleRecord>,
+    /// One per sample, in sample order (its `filename` is where the image goes).
+    sample_data: Vec<SampleDataRecord>,
+    calibrated: Vec<CalibratedSensorRecord>,
+    ego_poses: Vec<EgoPoseRecord>,
+    annotations: Vec<SampleAnnotationRecord>,
+    instances: Vec<InstanceRecord>,
+}
+
+impl Tables {
+    /// The fixed tables (categories, one log and map per location, the camera, the
+    /// visibility bins), then the records of the first `opts.samples` worlds.
+    fn new(
+        worlds: &[Generated],
+        layout: &Layout,
+        opts: &ExportOptions,
+    ) -> Result<Tables, DataError> {
+        let classes = scene::ClassList::nuscenes_reference();
+        let categories: Vec<CategoryRecord> = classes
+            .names()
             .iter()
-            .find(|c| c.name == name)
-            .map(|c| c.token.clone())
-    };
-    let locations: Vec<&'static str> = maps.keys().copied().collect();
-    let log_token = |loc: &str| token(T_LOG, locations.iter().position(|l| *l == loc).unwrap_or(0));
-    let logs: Vec<LogRecord> = locations
-        .iter()
-        .map(|loc| LogRecord {
-            token: log_token(loc),
-            logfile: format!("synth-{}-{loc}", opts.seed),
-            vehicle: "bevgraph".into(),
-            date_captured: "2020-09-13".into(),
-            location: (*loc).into(),
-        })
-        .collect();
-    let map_records: Vec<MapRecord> = locations
-        .iter()
-        .enumerate()
-        .map(|(k, loc)| MapRecord {
-            token: token(T_MAP, k),
-            log_tokens: vec![log_token(loc)],
-            category: "semantic_prior".into(),
-            filename: format!("maps/{}.png", token(T_MAP, k)),
-        })
-        .collect();
+            .enumerate()
+            .filter_map(|(k, c)| {
+                category_of(c).map(|name| CategoryRecord {
+                    token: token(T_CATEGORY, k),
+                    name: name.into(),
+                    description: format!("bevgraph synthetic {c}"),
+                    index: None,
+                })
+            })
+            .collect();
+        let locations: Vec<&'static str> = layout.maps.keys().copied().collect();
+        let logs: Vec<LogRecord> = locations
+            .iter()
+            .enumerate()
+            .map(|(k, loc)| LogRecord {
+                token: token(T_LOG, k),
+                logfile: format!("synth-{}-{loc}", opts.seed),
+                vehicle: "bevgraph".into(),
+                date_captured: "2020-09-13".into(),
+                location: (*loc).into(),
+            })
+            .collect();
+        let map_records: Vec<MapRecord> = logs
+            .iter()
+            .enumerate()
+            .map(|(k, log)| MapRecord {
+                token: token(T_MAP, k),
+                log_tokens: vec![log.token.clone()],
+                category: "semantic_prior".into(),
+                filename: format!("maps/{}.png", token(T_MAP, k)),
+            })
+            .collect();
+        let sensors = vec![SensorRecord {
+            token: token(T_SENSOR, 0),
+            channel: CHANNEL.into(),
+            modality: "camera".into(),
+        }];
+        let visibility: Vec<VisibilityRecord> = ["v0-40", "v40-60", "v60-80", "v80-100"]
+            .iter()
+            .enumerate()
+            .map(|(k, level)| VisibilityRecord {
+                token: format!("{}", k + 1),
+                level: (*level).into(),
+                description: format!("visibility of the whole object is {level} percent"),
+            })
+            .collect();
+        let mut tables = Tables {
+            categories,
+            logs,
+            map_records,
+            sensors,
+            visibility,
+            scenes: Vec::new(),
+            samples: Vec::new(),
+            sample_data: Vec::new(),
+            calibrated: Vec::new(),
+            ego_poses: Vec::new(),
+            annotations: Vec::new(),
+            instances: Vec::new(),
+        };
+        for (i, g) in worlds.iter().enumerate().take(opts.samples) {
+            let log = locations
+                .iter()
+                .position(|l| *l == location_of(g))
+                .unwrap_or(0);
+            tables.push_sample(i, g, layout.offsets[i], log, opts.seed)?;
+        }
+        Ok(tables)
+    }
 
-    let mut scenes = Vec::new();
-    let mut samples = Vec::new();
-    let mut sample_data = Vec::new();
-    let mut calibrated = Vec::new();
-    let mut ego_poses = Vec::new();
-    let mut annotations = Vec::new();
-    let mut instances = Vec::new();
-    for (i, g) in worlds.iter().enumerate().take(opts.samples) {
-        let loc = location_of(g);
-        let offset = offsets[i];
+    /// The records of sample `i` (world `g`, translated by `offset`, on log `log`): its
+    /// scene, sample, camera data, calibration, ego pose, and an annotation and an instance
+    /// per object.
+    fn push_sample(
+        &mut self,
+        i: usize,
+        g: &Generated,
+        offset: Point,
+        log: usize,
+        seed: u64,
+    ) -> Result<(), DataError> {
         let timestamp = FIRST_TIMESTAMP + i as i64 * 20_000_000;
         let sample_token = self::sample_token(i);
-        let log = &logs[locations.iter().position(|l| *l == loc).unwrap_or(0)];
+        let log = &self.logs[log];
         let file = format!(
             "samples/{CHANNEL}/{}__{CHANNEL}__{timestamp}.jpg",
             log.logfile
         );
-        if let Some(jpeg) = &g.jpeg {
-            scene::write_bytes_atomic(&dataroot.join(&file), jpeg)?;
-        }
-        scenes.push(SceneRecord {
+        self.scenes.push(SceneRecord {
             token: token(T_SCENE, i),
             log_token: log.token.clone(),
             nbr_samples: 1,
             first_sample_token: sample_token.clone(),
             last_sample_token: sample_token.clone(),
-            name: format!("synth-{}-{i:06}", opts.seed),
-            description: format!("bevgraph synthetic world {i} of seed {}", opts.seed),
+            name: format!("synth-{seed}-{i:06}"),
+            description: format!("bevgraph synthetic world {i} of seed {seed}"),
         });
-        samples.push(SampleRecord {
+        self.samples.push(SampleRecord {
             token: sample_token.clone(),
             timestamp,
             prev: String::new(),
@@ -759,9 +881,9 @@ pub fn export_synthetic(
             scene_token: token(T_SCENE, i),
         });
         let cam = g.rig.intrinsics;
-        calibrated.push(CalibratedSensorRecord {
+        self.calibrated.push(CalibratedSensorRecord {
             token: token(T_CALIBRATED, i),
-            sensor_token: sensor_token.clone(),
+            sensor_token: token(T_SENSOR, 0),
             translation: [0.0, 0.0, g.rig.height],
             rotation: camera_to_ego(&g.rig),
             camera_intrinsic: vec![
@@ -770,7 +892,7 @@ pub fn export_synthetic(
                 vec![0.0, 0.0, 1.0],
             ],
         });
-        ego_poses.push(EgoPoseRecord {
+        self.ego_poses.push(EgoPoseRecord {
             token: token(T_EGO_POSE, i),
             timestamp,
             rotation: yaw_quaternion(g.rig.heading),
@@ -780,7 +902,7 @@ pub fn export_synthetic(
                 0.0,
             ],
         });
-        sample_data.push(SampleDataRecord {
+        self.sample_data.push(SampleDataRecord {
             token: token(T_SAMPLE_DATA, i),
             sample_token: sample_token.clone(),
             ego_pose_token: token(T_EGO_POSE, i),
@@ -795,79 +917,52 @@ pub fn export_synthetic(
             next: String::new(),
         });
         for o in &g.world.objects {
-            let k = annotations.len();
-            let category = category_token(&o.class).ok_or_else(|| DataError::BadSample {
-                token: format!("world {i}"),
-                message: format!("object class {:?} has no nuScenes category", o.class),
-            })?;
-            instances.push(InstanceRecord {
+            let k = self.annotations.len();
+            let category = self
+                .category_token(&o.class)
+                .ok_or_else(|| DataError::BadSample {
+                    token: format!("world {i}"),
+                    message: format!("object class {:?} has no nuScenes category", o.class),
+                })?;
+            self.instances.push(InstanceRecord {
                 token: token(T_INSTANCE, k),
                 category_token: category,
                 nbr_annotations: 1,
                 first_annotation_token: token(T_ANNOTATION, k),
                 last_annotation_token: token(T_ANNOTATION, k),
             });
-            annotations.push(annotation(o, offset, &sample_token, k));
+            self.annotations
+                .push(annotation(o, offset, &sample_token, k));
         }
+        Ok(())
     }
-    let sensors = vec![SensorRecord {
-        token: sensor_token,
-        channel: CHANNEL.into(),
-        modality: "camera".into(),
-    }];
-    let visibility: Vec<VisibilityRecord> = ["v0-40", "v40-60", "v60-80", "v80-100"]
-        .iter()
-        .enumerate()
-        .map(|(k, level)| VisibilityRecord {
-            token: format!("{}", k + 1),
-            level: (*level).into(),
-            description: format!("visibility of the whole object is {level} percent"),
-        })
-        .collect();
-    let attributes: Vec<AttributeRecord> = Vec::new();
 
-    write_table(&table_dir, CategoryRecord::TABLE, &categories)?;
-    write_table(&table_dir, AttributeRecord::TABLE, &attributes)?;
-    write_table(&table_dir, VisibilityRecord::TABLE, &visibility)?;
-    write_table(&table_dir, InstanceRecord::TABLE, &instances)?;
-    write_table(&table_dir, SensorRecord::TABLE, &sensors)?;
-    write_table(&table_dir, CalibratedSensorRecord::TABLE, &calibrated)?;
-    write_table(&table_dir, EgoPoseRecord::TABLE, &ego_poses)?;
-    write_table(&table_dir, LogRecord::TABLE, &logs)?;
-    write_table(&table_dir, SceneRecord::TABLE, &scenes)?;
-    write_table(&table_dir, SampleRecord::TABLE, &samples)?;
-    write_table(&table_dir, SampleDataRecord::TABLE, &sample_data)?;
-    write_table(&table_dir, SampleAnnotationRecord::TABLE, &annotations)?;
-    write_table(&table_dir, MapRecord::TABLE, &map_records)?;
-
-    // 4. Maps.
-    let mask = placeholder_mask()?;
-    for r in &map_records {
-        scene::write_bytes_atomic(&dataroot.join(&r.filename), &mask)?;
-    }
-    let mut summary = ExportSummary {
-        version,
-        samples: opts.samples,
-        annotations: annotations.len(),
-        locations: Vec::new(),
-        max_fit_error,
-    };
-    for (loc, mut m) in maps {
-        m.map.version = "1.3".into();
-        let (mx, my) = m
-            .map
-            .node
+    /// The `category` token of one of our classes.
+    fn category_token(&self, class: &str) -> Option<String> {
+        let name = category_of(class)?;
+        self.categories
             .iter()
-            .fold((0.0f64, 0.0f64), |(x, y), n| (x.max(n.x), y.max(n.y)));
-        m.map.canvas_edge = [mx + cell / 2.0, my + cell / 2.0];
-        write_json(
-            &map_dir.join("expansion").join(format!("{loc}.json")),
-            &m.map,
-        )?;
-        m.summary.location = loc.into();
-        summary.locations.push(m.summary);
+            .find(|c| c.name == name)
+            .map(|c| c.token.clone())
     }
-    Ok(summary)
+
+    /// Writes every table into `dir` (`<table>.json`).
+    fn write(&self, dir: &Path) -> Result<(), DataError> {
+        let attributes: Vec<AttributeRecord> = Vec::new();
+        write_table(dir, CategoryRecord::TABLE, &self.categories)?;
+        write_table(dir, AttributeRecord::TABLE, &attributes)?;
+        write_table(dir, VisibilityRecord::TABLE, &self.visibility)?;
+        write_table(dir, InstanceRecord::TABLE, &self.instances)?;
+        write_table(dir, SensorRecord::TABLE, &self.sensors)?;
+        write_table(dir, CalibratedSensorRecord::TABLE, &self.calibrated)?;
+        write_table(dir, EgoPoseRecord::TABLE, &self.ego_poses)?;
+        write_table(dir, LogRecord::TABLE, &self.logs)?;
+        write_table(dir, SceneRecord::TABLE, &self.scenes)?;
+        write_table(dir, SampleRecord::TABLE, &self.samples)?;
+        write_table(dir, SampleDataRecord::TABLE, &self.sample_data)?;
+        write_table(dir, SampleAnnotationRecord::TABLE, &self.annotations)?;
+        write_table(dir, MapRecord::TABLE, &self.map_records)
+    }
 }
 
 fn annotation(o: &WorldObject, offset: Point, sample: &str, k: usize) -> SampleAnnotationRecord {
