@@ -39,7 +39,7 @@ use std::path::{Component, Path, PathBuf};
 use geom::{Mask, Parametrisation, Pinhole, Roi};
 use scene::{ClassList, ReadOptions, Scene, SceneError, Source};
 use serde::{Deserialize, Serialize};
-use serde_json::{Map, Value};
+use serde_json::Value;
 
 use synth::world::CameraRig;
 
@@ -984,83 +984,110 @@ fn describe(v: &Value) -> String {
     }
 }
 
-fn get<'v>(
-    obj: &'v Map<String, Value>,
-    key: &str,
-    field: &str,
-    ctx: &Ctx<'_>,
-) -> Result<&'v Value, DataError> {
-    obj.get(key).ok_or_else(|| ctx.err(field, "missing field"))
+/// A leaf of a `samples.jsonl` record, read as a JSON value and checked by `check`, whose
+/// message ("expected a positive number, found the string \"x\"") becomes the error at the
+/// leaf's field path.
+fn checked_leaf<'de, D, T>(
+    d: D,
+    check: impl FnOnce(&Value) -> Option<T>,
+    what: &str,
+) -> Result<T, D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    let v = Value::deserialize(d)?;
+    check(&v)
+        .ok_or_else(|| serde::de::Error::custom(format!("expected {what}, found {}", describe(&v))))
 }
 
-fn as_str<'v>(v: &'v Value, field: &str, ctx: &Ctx<'_>) -> Result<&'v str, DataError> {
-    v.as_str()
-        .ok_or_else(|| ctx.err(field, format!("expected a string, found {}", describe(v))))
+/// A number greater than zero.
+fn positive<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    checked_leaf(
+        d,
+        |v| v.as_f64().filter(|x| x.is_finite() && *x > 0.0),
+        "a positive number",
+    )
 }
 
-fn as_f64(v: &Value, field: &str, ctx: &Ctx<'_>, positive: bool) -> Result<f64, DataError> {
-    let x = v.as_f64().filter(|x| x.is_finite());
-    match x {
-        Some(x) if !positive || x > 0.0 => Ok(x),
-        _ => {
-            let what = if positive {
-                "a positive number"
-            } else {
-                "a finite number"
-            };
-            Err(ctx.err(field, format!("expected {what}, found {}", describe(v))))
-        }
-    }
+/// A finite number.
+fn finite<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    checked_leaf(
+        d,
+        |v| v.as_f64().filter(|x| x.is_finite()),
+        "a finite number",
+    )
 }
 
-fn as_u32(v: &Value, field: &str, ctx: &Ctx<'_>) -> Result<u32, DataError> {
-    v.as_u64()
-        .and_then(|n| u32::try_from(n).ok())
-        .filter(|&n| n > 0)
-        .ok_or_else(|| {
-            ctx.err(
-                field,
-                format!(
-                    "expected a positive whole number of pixels, found {}",
-                    describe(v)
-                ),
-            )
-        })
+/// An image side in pixels.
+fn pixels<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+    checked_leaf(
+        d,
+        |v| {
+            v.as_u64()
+                .and_then(|n| u32::try_from(n).ok())
+                .filter(|&n| n > 0)
+        },
+        "a positive whole number of pixels",
+    )
 }
 
-fn no_unknown(
-    obj: &Map<String, Value>,
-    known: &[&str],
-    prefix: &str,
-    ctx: &Ctx<'_>,
-) -> Result<(), DataError> {
-    for k in obj.keys() {
-        if !known.contains(&k.as_str()) {
-            let field = if prefix.is_empty() {
-                k.clone()
-            } else {
-                format!("{prefix}.{k}")
-            };
-            return Err(ctx.err(
-                field,
-                format!("unknown field (known: {})", known.join(", ")),
-            ));
-        }
-    }
-    Ok(())
+/// A split name.
+fn split<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Split, D::Error> {
+    checked_leaf(
+        d,
+        |v| v.as_str().and_then(Split::parse),
+        "\"train\", \"val\" or \"unassigned\"",
+    )
 }
 
-const RECORD_FIELDS: [&str; 9] = [
-    "token",
-    "split",
-    "image",
-    "camera",
-    "camera_height",
-    "pitch",
-    "roll",
-    "left_hand_traffic",
-    "scene",
-];
+/// True or false.
+fn boolean<'de, D: serde::Deserializer<'de>>(d: D) -> Result<bool, D::Error> {
+    checked_leaf(d, Value::as_bool, "true or false")
+}
+
+/// The camera of a `samples.jsonl` line as written.
+#[derive(Deserialize)]
+#[serde(
+    deny_unknown_fields,
+    expecting = "a camera object (fx, fy, cx, cy, width, height)"
+)]
+struct RawCamera {
+    #[serde(deserialize_with = "positive")]
+    fx: f64,
+    #[serde(deserialize_with = "positive")]
+    fy: f64,
+    #[serde(deserialize_with = "finite")]
+    cx: f64,
+    #[serde(deserialize_with = "finite")]
+    cy: f64,
+    #[serde(deserialize_with = "pixels")]
+    width: u32,
+    #[serde(deserialize_with = "pixels")]
+    height: u32,
+}
+
+/// A `samples.jsonl` line as written: its types and ranges checked by serde (the errors
+/// with their field path), its token, files and scene by [`parse_record`].
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a sample record (a JSON object)")]
+struct RawRecord {
+    token: String,
+    #[serde(deserialize_with = "split")]
+    split: Split,
+    image: String,
+    camera: RawCamera,
+    #[serde(deserialize_with = "positive")]
+    camera_height: f64,
+    #[serde(deserialize_with = "finite")]
+    pitch: f64,
+    #[serde(deserialize_with = "finite")]
+    roll: f64,
+    #[serde(deserialize_with = "boolean")]
+    left_hand_traffic: bool,
+    /// Read as a value, so that a syntax error in it has its path; parsed as a ground-truth
+    /// scene by `scene::parse_scene`.
+    scene: Value,
+}
 
 fn parse_record(
     text: &str,
@@ -1068,89 +1095,34 @@ fn parse_record(
     dir: &Path,
     classes: &ClassList,
 ) -> Result<SampleRecord, DataError> {
-    let value: Value = scene::json::from_str(text).map_err(|e| DataError::Invalid {
+    let raw: RawRecord = scene::json::from_str(text).map_err(|e| DataError::Invalid {
         path: ctx.path.to_path_buf(),
         line: Some(ctx.line),
         column: Some(e.column),
+        message: if e.syntax {
+            format!("invalid JSON: {}", e.message)
+        } else {
+            e.message
+        },
         field: e.field,
-        message: format!("invalid JSON: {}", e.message),
     })?;
-    let Value::Object(obj) = &value else {
-        return Err(ctx.err(
-            "",
-            format!("expected a JSON object, found {}", describe(&value)),
-        ));
-    };
-    no_unknown(obj, &RECORD_FIELDS, "", ctx)?;
-    let token = as_str(get(obj, "token", "token", ctx)?, "token", ctx)?;
-    if !safe_token(token) {
+    if !safe_token(&raw.token) {
         return Err(ctx.err(
             "token",
-            format!("expected a token of letters, digits, '-', '_', '.', found {token:?}"),
+            format!(
+                "expected a token of letters, digits, '-', '_', '.', found {:?}",
+                raw.token
+            ),
         ));
     }
-    let split_v = get(obj, "split", "split", ctx)?;
-    let split = Split::parse(as_str(split_v, "split", ctx)?).ok_or_else(|| {
-        ctx.err(
-            "split",
-            format!(
-                "expected \"train\", \"val\" or \"unassigned\", found {}",
-                describe(split_v)
-            ),
-        )
-    })?;
-    let image = as_str(get(obj, "image", "image", ctx)?, "image", ctx)?;
-    check_file(image, "image", dir, ctx)?;
-    let cam_v = get(obj, "camera", "camera", ctx)?;
-    let Value::Object(cam) = cam_v else {
-        return Err(ctx.err(
-            "camera",
-            format!("expected an object, found {}", describe(cam_v)),
-        ));
-    };
-    no_unknown(
-        cam,
-        &["fx", "fy", "cx", "cy", "width", "height"],
-        "camera",
-        ctx,
-    )?;
-    let num = |key: &str, positive: bool| -> Result<f64, DataError> {
-        let field = format!("camera.{key}");
-        as_f64(get(cam, key, &field, ctx)?, &field, ctx, positive)
-    };
-    let camera = Pinhole {
-        fx: num("fx", true)?,
-        fy: num("fy", true)?,
-        cx: num("cx", false)?,
-        cy: num("cy", false)?,
-        width: as_u32(get(cam, "width", "camera.width", ctx)?, "camera.width", ctx)?,
-        height: as_u32(
-            get(cam, "height", "camera.height", ctx)?,
-            "camera.height",
-            ctx,
-        )?,
-    };
-    let top = |key: &str, positive: bool| -> Result<f64, DataError> {
-        as_f64(get(obj, key, key, ctx)?, key, ctx, positive)
-    };
-    let camera_height = top("camera_height", true)?;
-    let pitch = top("pitch", false)?;
-    let roll = top("roll", false)?;
-    let lht_v = get(obj, "left_hand_traffic", "left_hand_traffic", ctx)?;
-    let left_hand_traffic = lht_v.as_bool().ok_or_else(|| {
-        ctx.err(
-            "left_hand_traffic",
-            format!("expected true or false, found {}", describe(lht_v)),
-        )
-    })?;
-    let scene_v = get(obj, "scene", "scene", ctx)?;
-    if !scene_v.is_object() {
+    check_file(&raw.image, "image", dir, ctx)?;
+    if !raw.scene.is_object() {
         return Err(ctx.err(
             "scene",
-            format!("expected a scene object, found {}", describe(scene_v)),
+            format!("expected a scene object, found {}", describe(&raw.scene)),
         ));
     }
-    let scene_text = scene_v.to_string();
+    let scene_text = raw.scene.to_string();
     let source = Source::new(ctx.path, ctx.line);
     let (scene, _warnings) =
         scene::parse_scene(&scene_text, &source, &ReadOptions::ground_truth(classes)).map_err(
@@ -1166,27 +1138,35 @@ fn parse_record(
                 other => ctx.err("scene", other.to_string()),
             },
         )?;
-    if scene.token != token {
+    if scene.token != raw.token {
         return Err(ctx.err(
             "scene.token",
             format!(
-                "expected the record's token {token:?}, found {:?}",
-                scene.token
+                "expected the record's token {:?}, found {:?}",
+                raw.token, scene.token
             ),
         ));
     }
     if let Some(v) = &scene.visibility {
         check_file(v, "scene.visibility", dir, ctx)?;
     }
+    let cam = raw.camera;
     Ok(SampleRecord {
-        token: token.to_owned(),
-        split,
-        image: image.to_owned(),
-        camera,
-        camera_height,
-        pitch,
-        roll,
-        left_hand_traffic,
+        token: raw.token,
+        split: raw.split,
+        image: raw.image,
+        camera: Pinhole {
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx,
+            cy: cam.cy,
+            width: cam.width,
+            height: cam.height,
+        },
+        camera_height: raw.camera_height,
+        pitch: raw.pitch,
+        roll: raw.roll,
+        left_hand_traffic: raw.left_hand_traffic,
         scene,
     })
 }
@@ -1410,7 +1390,7 @@ mod tests {
         }
     }
 
-    fn edit_line(dir: &Path, line: usize, f: impl Fn(&str) -> String) {
+    fn edit_line(dir: &Path, line: usize, mut f: impl FnMut(&str) -> String) {
         let path = dir.join(SAMPLES_FILE);
         let text = std::fs::read_to_string(&path).expect("read");
         let out: Vec<String> = text
@@ -1486,14 +1466,19 @@ mod tests {
         let samples = d.join(SAMPLES_FILE);
         let name = samples.display().to_string();
 
+        let mut column = 0;
         edit_line(d, 2, |l| {
             let at = l.find(r#""fx":"#).expect("fx") + 5;
             let end = at + l[at..].find(',').expect("comma");
+            // serde stops at the value's last character.
+            column = at + r#""abc""#.len();
             format!("{}\"abc\"{}", &l[..at], &l[end..])
         });
         assert_eq!(
             open_err(d),
-            format!(r#"{name}:2: camera.fx: expected a positive number, found the string "abc""#)
+            format!(
+                r#"{name}:2:{column}: camera.fx: expected a positive number, found the string "abc""#
+            )
         );
 
         write_fresh(d);
@@ -1507,7 +1492,10 @@ mod tests {
         });
         let e = open_err(d);
         assert!(
-            e.starts_with(&format!(r#"{name}:1: split: expected "train""#)),
+            e.starts_with(&format!("{name}:1:"))
+                && e.contains(
+                    r#": split: expected "train", "val" or "unassigned", found the string "test""#
+                ),
             "{e}"
         );
 
@@ -1529,7 +1517,8 @@ mod tests {
         });
         let e = open_err(d);
         assert!(
-            e.starts_with(&format!("{name}:1: lht: unknown field")),
+            e.starts_with(&format!("{name}:1:"))
+                && e.contains(": lht: unknown field `lht`, expected one of `token`, `split`"),
             "{e}"
         );
 

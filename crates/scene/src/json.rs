@@ -20,6 +20,9 @@ pub struct JsonError {
     pub field: String,
     /// serde_json's message without its " at line L column C".
     pub message: String,
+    /// The text is not JSON (a syntax error, or it ends early), rather than JSON holding a
+    /// value of the wrong type or range.
+    pub syntax: bool,
 }
 
 impl JsonError {
@@ -35,6 +38,10 @@ impl JsonError {
             column: e.column(),
             field: field_path(path, &message),
             message,
+            syntax: matches!(
+                e.classify(),
+                serde_json::error::Category::Syntax | serde_json::error::Category::Eof
+            ),
         }
     }
 
