@@ -54,6 +54,7 @@ mod post;
 mod solids;
 mod texture;
 
+#[cfg(any(test, feature = "fixtures"))]
 pub mod fixtures;
 
 #[cfg(test)]
