@@ -261,8 +261,7 @@ fn bench_eval(a: &BenchEvalArgs) -> Result<()> {
 
 fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
     use dataset::groundtruth::ground_truth;
-    use synth::render::{encode_jpeg, render};
-    use synth::worldgen::{generate_world, sample_rng};
+    use synth::{encode_jpeg, generate_world, render, sample_rng};
 
     let p = crate::synth_cmd::Pipeline::new(a.size)?;
     let n = a.samples.max(1);

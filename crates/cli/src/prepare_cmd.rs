@@ -9,12 +9,11 @@ use std::time::Instant;
 use anyhow::{Context, Result, anyhow};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use sources::av2::{Av2Options, Av2Source};
-use sources::nuscenes::from_synthetic::{ExportOptions, ExportSummary, export_synthetic};
-use sources::nuscenes::source::{NuScenesOptions, NuScenesSource};
-use sources::prepare::{PrepareOptions, PrepareSource, PrepareSummary, SUMMARY_FILE, run_prepare};
-use synth::render::RenderConfig;
-use synth::worldgen::WorldConfig;
+use sources::{
+    Av2Options, Av2Source, ExportOptions, ExportSummary, NuScenesOptions, NuScenesSource,
+    PrepareOptions, PrepareSource, PrepareSummary, SUMMARY_FILE, export_synthetic, run_prepare,
+};
+use synth::{RenderConfig, WorldConfig};
 
 pub const EXAMPLES: &str = "\
 Examples:

@@ -4,6 +4,9 @@
 use std::collections::HashMap;
 use std::path::Path;
 
+use ::report::{
+    CameraView, PaperNumbers, ReportFiles, ReportPage, SampleSection, SampleView, rank_samples,
+};
 use anyhow::{Context, Result};
 use dataset::Dataset;
 use eval::per_sample::{SampleMetrics, evaluate_per_sample};
@@ -11,9 +14,6 @@ use eval::{EvalOptions, Protocol, Report};
 use geom::{Mask, Roi};
 use scene::Scene;
 use viz::Ground;
-use ::report::{
-    CameraView, PaperNumbers, ReportFiles, ReportPage, SampleSection, SampleView, rank_samples,
-};
 
 /// Samples a report draws by default (the best half and the worst half).
 pub const DEFAULT_REPORT_SAMPLES: usize = 12;

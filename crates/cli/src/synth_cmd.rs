@@ -17,8 +17,9 @@ use geom::{Parametrisation, Roi};
 use image::RgbImage;
 use indicatif::{ProgressBar, ProgressStyle};
 use scene::ClassList;
-use synth::render::{RenderConfig, encode_jpeg, render};
-use synth::worldgen::{GENERATOR_VERSION, WorldConfig, generate_world, sample_rng};
+use synth::{
+    GENERATOR_VERSION, RenderConfig, WorldConfig, encode_jpeg, generate_world, render, sample_rng,
+};
 
 pub const EXAMPLES: &str = "\
 Examples:

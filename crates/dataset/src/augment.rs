@@ -43,7 +43,7 @@ use crate::groundtruth::{
 ///
 /// Pixels at or above the horizon (and any input the flat world cannot place) map to
 /// themselves.
-pub fn source_pixel(camera: &Pinhole, camera_height: f64, beta: f64, pixel: Point) -> Point {
+pub(crate) fn source_pixel(camera: &Pinhole, camera_height: f64, beta: f64, pixel: Point) -> Point {
     let Some([_, z]) = camera.ground_point(pixel, camera_height) else {
         return pixel;
     };

@@ -542,7 +542,7 @@ fn image_extension(bytes: &[u8]) -> Option<&'static str> {
 }
 
 /// Encodes a mask as an 8-bit grey PNG, `cols` wide and `rows` high, 255 = set.
-pub fn encode_mask_png(mask: &Mask) -> Result<Vec<u8>, String> {
+pub(crate) fn encode_mask_png(mask: &Mask) -> Result<Vec<u8>, String> {
     let data: Vec<u8> = mask.data().iter().map(|&v| v * 255).collect();
     let img = image::GrayImage::from_raw(mask.cols() as u32, mask.rows() as u32, data)
         .ok_or_else(|| "mask buffer does not match its size".to_owned())?;
@@ -1287,7 +1287,7 @@ impl Dataset {
     }
 
     /// The path of a sample's visibility mask, if it has one.
-    pub fn mask_path(&self, record: &SampleRecord) -> Option<PathBuf> {
+    pub(crate) fn mask_path(&self, record: &SampleRecord) -> Option<PathBuf> {
         record.scene.visibility.as_ref().map(|v| self.dir.join(v))
     }
 

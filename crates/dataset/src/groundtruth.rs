@@ -79,7 +79,7 @@ pub struct GtStats {
 
 impl GtStats {
     /// Whether the scene shows a fork, a merge or an intersection.
-    pub fn has_fork_or_intersection(&self) -> bool {
+    pub(crate) fn has_fork_or_intersection(&self) -> bool {
         self.forks > 0 || self.merges > 0 || self.connectors > 0
     }
 
@@ -174,7 +174,7 @@ pub fn fov_mask(roi: &Roi, camera: &Pinhole) -> Mask {
 
 /// The reference's cell of an object corner (`np.int64` truncation of the normalised
 /// position times the grid size, clipped to the grid); `None` outside the closed ROI.
-pub fn corner_cell(roi: &Roi, p: Point) -> Option<(usize, usize)> {
+pub(crate) fn corner_cell(roi: &Roi, p: Point) -> Option<(usize, usize)> {
     if !roi.contains(p) {
         return None;
     }
@@ -774,7 +774,8 @@ pub struct VarietyStats {
 
 impl VarietyStats {
     /// The fraction of samples with a fork, merge or intersection in the GT.
-    pub fn fork_or_intersection_fraction(&self) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn fork_or_intersection_fraction(&self) -> f64 {
         if self.samples == 0 {
             0.0
         } else {

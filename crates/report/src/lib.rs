@@ -31,9 +31,9 @@ pub use html::escape;
 pub use paper::{PaperError, PaperLanes, PaperNumbers, PaperObjects};
 pub use rank::{Ranking, rank_samples};
 
-use viz::{BevStyle, Ground, OverlayStyle, Selection, draw_bev, project_scene_onto_image};
 use html::{Row, table};
 use svg::{Chart, Series};
+use viz::{BevStyle, Ground, OverlayStyle, Selection, draw_bev, project_scene_onto_image};
 
 /// Why a report could not be written.
 #[derive(Debug, thiserror::Error)]

@@ -6,3 +6,12 @@
 pub mod av2;
 pub mod nuscenes;
 pub mod prepare;
+
+// The entry points, at the root: a source, its options, and the driver.
+pub use av2::{Av2Options, Av2Source};
+pub use nuscenes::from_synthetic::{ExportOptions, ExportSummary, export_synthetic};
+pub use nuscenes::{NuScenes, NuScenesOptions, NuScenesSource};
+pub use prepare::{
+    PrepareOptions, PrepareSource, PrepareSummary, PreparedSample, SUMMARY_FILE, SampleOutcome,
+    SkippedSample, run_prepare,
+};

@@ -7,3 +7,8 @@
 pub mod render;
 pub mod world;
 pub mod worldgen;
+
+// The entry points, at the root: a world from a seed, and its image.
+pub use render::{RenderConfig, RenderError, Rendered, encode_jpeg, render};
+pub use world::{CameraRig, World};
+pub use worldgen::{GENERATOR_VERSION, WorldConfig, generate_world, sample_rng};

@@ -419,7 +419,7 @@ pub struct Av2GroundTruth {
 }
 
 /// The split named by a log's parent directory.
-pub fn split_of(log_dir: &Path) -> Split {
+pub(crate) fn split_of(log_dir: &Path) -> Split {
     let parent = log_dir
         .parent()
         .and_then(|p| p.file_name())

@@ -86,7 +86,7 @@ impl LaneSegment {
 /// `n` points along the polyline at equal steps of normalised 3D arc length, the first and
 /// last at its ends (av2-api's `interp_arc`). Zero-length pieces are passed over; a
 /// polyline of zero length gives `n` copies of its first point.
-pub fn resample_by_arc_length(poly: &[Point3], n: usize) -> Vec<Point3> {
+pub(crate) fn resample_by_arc_length(poly: &[Point3], n: usize) -> Vec<Point3> {
     let Some(&first) = poly.first() else {
         return Vec::new();
     };

@@ -34,12 +34,12 @@ pub enum ArclineError {
 }
 
 /// The angle in `[-pi, pi)` (Python's floored modulo, as the devkit's `principal_value`).
-pub fn principal_value(angle: f64) -> f64 {
+pub(crate) fn principal_value(angle: f64) -> f64 {
     (angle + PI).rem_euclid(2.0 * PI) - PI
 }
 
 /// Turn direction of each segment: +1 left, -1 right, 0 straight.
-pub fn segment_signs(shape: &str) -> Result<[f64; 3], ArclineError> {
+pub(crate) fn segment_signs(shape: &str) -> Result<[f64; 3], ArclineError> {
     let signs = match shape {
         "LSL" => [1.0, 0.0, 1.0],
         "LSR" => [1.0, 0.0, -1.0],
@@ -153,7 +153,7 @@ pub fn path_length(path: &ArclinePath) -> f64 {
 
 /// The number of poses [`discretize`] returns for a path of length `length`:
 /// `max(ceil(length / resolution) + 1, 2)`.
-pub fn point_count(length: f64, resolution: f64) -> usize {
+pub(crate) fn point_count(length: f64, resolution: f64) -> usize {
     let n = (length / resolution).ceil() + 1.0;
     if n.is_finite() && n > 2.0 {
         n as usize

@@ -212,7 +212,7 @@ pub struct NuScenes {
 
 /// The release folder under `dataroot`: `dataroot/<version>` when given, else the one
 /// `v1.0-*` folder there.
-pub fn version_dir(dataroot: &Path, version: Option<&str>) -> Result<PathBuf, DataError> {
+pub(crate) fn version_dir(dataroot: &Path, version: Option<&str>) -> Result<PathBuf, DataError> {
     if let Some(v) = version {
         let dir = dataroot.join(v);
         if !dir.is_dir() {

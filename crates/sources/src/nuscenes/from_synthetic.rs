@@ -326,7 +326,10 @@ impl Primitive {
 /// # Errors
 /// A message for fewer than two points, repeated points that leave no direction, or a
 /// polyline that turns too sharply to follow within the tolerance.
-pub fn fit_arclines(points: &[Point], tolerance: f64) -> Result<(Vec<ArclinePath>, f64), String> {
+pub(crate) fn fit_arclines(
+    points: &[Point],
+    tolerance: f64,
+) -> Result<(Vec<ArclinePath>, f64), String> {
     // Drop repeated points: they carry no direction.
     let mut pts: Vec<Point> = Vec::with_capacity(points.len());
     for &p in points {

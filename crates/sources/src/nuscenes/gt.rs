@@ -27,7 +27,7 @@
 //! The visibility mask is FOV ∧ ¬occluded; without a lidar sweep it is the FOV mask.
 
 use geom::{Mask, Parametrisation, Pinhole, Point, Roi, round_half_even};
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use scene::{ClassList, LaneGraph, Object, Scene};
 
 use super::lanes::LaneMap;
@@ -158,7 +158,7 @@ pub fn pitch_roll(camera_to_ego: &UnitQuaternion<f64>) -> (f64, f64) {
 ///
 /// # Errors
 /// A size that is not a whole number of records (the message says so).
-pub fn parse_lidar_bin(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
+pub(crate) fn parse_lidar_bin(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
     const RECORD: usize = 5 * 4;
     if !bytes.len().is_multiple_of(RECORD) {
         return Err(format!(
@@ -177,7 +177,7 @@ pub fn parse_lidar_bin(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
 /// The reference code's occlusion mask on the ROI grid (row 0 at the far edge): a cell is
 /// occluded when no point of `points` (camera frame) on its ray lies at or beyond its depth
 /// (see the [module docs](self)).
-pub fn occlusion_mask(points: &[[f64; 3]], roi: &Roi) -> Mask {
+pub(crate) fn occlusion_mask(points: &[[f64; 3]], roi: &Roi) -> Mask {
     let res = roi.resolution;
     let ray_width = res / roi.z_max;
     let ray_offset = roi.x_min / ray_width;
@@ -256,7 +256,7 @@ pub struct View<'a> {
 
 /// The ground truth of one view (see the [module docs](self)); `None` when the camera's
 /// axes make the BEV transform degenerate.
-pub fn sample_ground_truth<'a>(
+pub(crate) fn sample_ground_truth<'a>(
     view: &View<'_>,
     map: &LaneMap,
     annotations: impl IntoIterator<Item = (&'a SampleAnnotationRecord, Option<&'a str>)>,
@@ -365,7 +365,7 @@ pub fn sample_ground_truth<'a>(
 
 /// Lidar points (sensor frame) in the camera frame, through
 /// lidar → ego → global (at the sweep) and global → ego → camera (at the image).
-pub fn lidar_to_camera(
+pub(crate) fn lidar_to_camera(
     points: &[[f64; 3]],
     lidar_to_global: &Isometry3<f64>,
     camera_to_global: &Isometry3<f64>,
@@ -381,8 +381,9 @@ pub fn lidar_to_camera(
 }
 
 /// The unit vector of the camera's optical axis in the global frame (for tests and checks).
-pub fn optical_axis(camera_to_global: &Isometry3<f64>) -> [f64; 3] {
-    let v = camera_to_global.rotation * Vector3::new(0.0, 0.0, 1.0);
+#[cfg(test)]
+pub(crate) fn optical_axis(camera_to_global: &Isometry3<f64>) -> [f64; 3] {
+    let v = camera_to_global.rotation * nalgebra::Vector3::new(0.0, 0.0, 1.0);
     [v.x, v.y, v.z]
 }
 
@@ -462,7 +463,7 @@ mod tests {
         let (p, r) = pitch_roll(&level.rotation);
         assert!(p.abs() < 1e-12 && r.abs() < 1e-12, "{p} {r}");
         // Tilted 5° down: rotate about the camera's x (right) axis.
-        let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.0872664626);
+        let tilt = UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), -0.0872664626);
         let (p, r) = pitch_roll(&(level.rotation * tilt));
         assert!((p - 0.0872664626).abs() < 1e-9 && r.abs() < 1e-9, "{p} {r}");
     }

@@ -18,7 +18,7 @@ use super::map::{LaneMapFile, MIN_MAP_VERSION, version_at_least};
 use dataset::DataError;
 
 /// The map expansion file of a location, relative to the data root.
-pub fn map_file(location: &str) -> PathBuf {
+pub(crate) fn map_file(location: &str) -> PathBuf {
     Path::new("maps")
         .join("expansion")
         .join(format!("{location}.json"))

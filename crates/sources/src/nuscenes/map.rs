@@ -351,7 +351,7 @@ pub struct LaneMapFile {
 
 /// Compares two dotted version strings numerically (`"1.10" > "1.3"`); a part that is not a
 /// number compares as 0.
-pub fn version_at_least(version: &str, min: &str) -> bool {
+pub(crate) fn version_at_least(version: &str, min: &str) -> bool {
     let parts = |s: &str| -> Vec<u64> {
         s.split('.')
             .map(|p| p.trim().parse::<u64>().unwrap_or(0))

@@ -43,7 +43,8 @@ pub fn pon_split(scene_name: &str) -> Split {
 }
 
 /// The number of scenes in the train and val lists.
-pub fn pon_sizes() -> (usize, usize) {
+#[cfg(test)]
+pub(crate) fn pon_sizes() -> (usize, usize) {
     let l = lists();
     (l.train.len(), l.val.len())
 }

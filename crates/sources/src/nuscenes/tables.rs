@@ -11,7 +11,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The file name of a table: `<name>.json`.
-pub fn table_file(name: &str) -> String {
+pub(crate) fn table_file(name: &str) -> String {
     format!("{name}.json")
 }
 
