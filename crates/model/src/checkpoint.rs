@@ -152,23 +152,10 @@ pub fn read_config(path: &Path) -> Result<StsuConfig, CheckpointError> {
 }
 
 fn parse_config(path: &Path, text: &[u8]) -> Result<StsuConfig, CheckpointError> {
-    let bad = |message: String| CheckpointError::Config {
+    StsuConfig::read_stored(text).map_err(|message| CheckpointError::Config {
         path: path.to_path_buf(),
         message,
-    };
-    if std::str::from_utf8(text).is_err() {
-        return Err(bad("not UTF-8 text".into()));
-    }
-    let (config, unknown) = StsuConfig::load_compatible_reporting_unknown(text, "");
-    if !unknown.is_empty() {
-        return Err(bad(format!(
-            "settings this bevgraph does not know: {} (a checkpoint of a newer bevgraph, or an edited config?)",
-            unknown.join(", ")
-        )));
-    }
-    let config = config.map_err(|e| bad(e.to_string()))?;
-    config.validate().map_err(|e| config_error(path, &e))?;
-    Ok(config)
+    })
 }
 
 /// Writes a checkpoint into `dir` (created if needed) with `write`: `module`'s weights as

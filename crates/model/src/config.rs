@@ -18,7 +18,7 @@ pub const PRESETS: [&str; 4] = ["tiny", "small", "large", "stsu-reference"];
 
 /// Settings added to [`StsuConfig`] after checkpoints were first written, as
 /// `(path of the object, field, JSON value)`: the value gives the behaviour from before the
-/// setting existed. [`StsuConfig::load_compatible`] fills them in.
+/// setting existed. [`StsuConfig::read_stored`] fills them in.
 pub const CONFIG_ADDITIONS: [(&str, &str, &str); 6] = [
     ("head.aspp", "separable", "false"),
     ("position", "fixed_camera_height", "null"),
@@ -305,19 +305,11 @@ impl StsuConfig {
         cfg
     }
 
-    /// Reads a config written by any bevgraph version (a checkpoint's `config.json`, an
-    /// ONNX file's metadata): settings added since are filled in with the values that
-    /// reproduce the older behaviour ([`CONFIG_ADDITIONS`]), then the JSON is read as
-    /// burn's `Config::load_binary` reads it (every field present).
-    ///
-    /// # Errors
-    /// burn's error for text that is not a config of this shape.
-    pub fn load_compatible(text: &[u8]) -> Result<Self, burn::config::ConfigError> {
-        Self::load_binary(&with_additions(text, &CONFIG_ADDITIONS))
-    }
-
-    /// [`StsuConfig::load_compatible`], and the keys of `text` no setting reads (dotted
-    /// paths under `prefix`): a misspelt setting, or one of a newer bevgraph.
+    /// Reads a config written by any bevgraph version, keeping the keys of `text` no
+    /// setting reads (dotted paths under `prefix`: a misspelt setting, or one of a newer
+    /// bevgraph) for the caller to refuse or report. Settings added since an older file was
+    /// written are filled in with the values that reproduce the older behaviour
+    /// ([`CONFIG_ADDITIONS`]); every other field must be present. Not validated.
     ///
     /// # Errors
     /// The message of a text that is not JSON or not a config of this shape (its field
@@ -327,6 +319,30 @@ impl StsuConfig {
         prefix: &str,
     ) -> (Result<Self, scene::JsonError>, Vec<String>) {
         scene::json::from_slice_reporting_unknown(&with_additions(text, &CONFIG_ADDITIONS), prefix)
+    }
+
+    /// A stored config as every reader of one takes it (a checkpoint's `config.json`, an
+    /// ONNX file's metadata): [`StsuConfig::load_compatible_reporting_unknown`], settings
+    /// this bevgraph does not know refused by name, then [`StsuConfig::validate`] (so a
+    /// hostile file's sizes are refused before anything is built).
+    ///
+    /// # Errors
+    /// The message: not UTF-8, not JSON or not a config (with its field, line and column),
+    /// unknown settings (listed), or the first invalid setting.
+    pub fn read_stored(text: &[u8]) -> Result<Self, String> {
+        if std::str::from_utf8(text).is_err() {
+            return Err("not UTF-8 text".into());
+        }
+        let (config, unknown) = Self::load_compatible_reporting_unknown(text, "");
+        if !unknown.is_empty() {
+            return Err(format!(
+                "settings this bevgraph does not know: {} (a model of a newer bevgraph, or an edited config?)",
+                unknown.join(", ")
+            ));
+        }
+        let config = config.map_err(|e| e.to_string())?;
+        config.validate().map_err(|e| e.to_string())?;
+        Ok(config)
     }
 
     /// The preset called `name` (one of [`PRESETS`]).
@@ -637,7 +653,7 @@ mod tests {
             StsuConfig::load_binary(old.as_bytes()).is_err(),
             "burn alone refuses it"
         );
-        let back = StsuConfig::load_compatible(old.as_bytes()).expect("loads");
+        let back = StsuConfig::read_stored(old.as_bytes()).expect("loads");
         assert_eq!(
             burn::config::config_to_json(&back),
             burn::config::config_to_json(&cfg)

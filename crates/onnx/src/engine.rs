@@ -244,7 +244,7 @@ impl OrtEngine {
                     ))
                 })
         };
-        let config = StsuConfig::load_compatible(meta(META_CONFIG)?.as_bytes())
+        let config = StsuConfig::read_stored(meta(META_CONFIG)?.as_bytes())
             .map_err(|e| bad(format!("metadata {META_CONFIG:?}: {e}")))?;
         let size = meta(META_INPUT_SIZE)?;
         let input_size = size

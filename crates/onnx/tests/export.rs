@@ -226,3 +226,40 @@ fn written_atomically_and_write_errors_name_the_file() {
         "{err}"
     );
 }
+
+/// The engine reads the stored config as a checkpoint's is read: a setting it does not know
+/// and a size no network has are refused by name, before the runtime is loaded (so this
+/// needs no ONNX Runtime).
+#[test]
+fn the_engine_refuses_stored_configs_it_does_not_know() {
+    let dev = Device::flex();
+    let cfg = StsuConfig::tiny();
+    let net = network(&cfg, &dev, 5);
+    let exported = onnx::export(&net, &cfg, &onnx::ExportOptions::default()).expect("exports");
+    let with_config = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut model = exported.model.clone();
+        let entry = model
+            .metadata_props
+            .iter_mut()
+            .find(|p| p.key.as_deref() == Some(onnx::META_CONFIG))
+            .expect("config metadata");
+        let mut json: serde_json::Value =
+            serde_json::from_str(entry.value.as_deref().expect("a value")).expect("JSON");
+        edit(&mut json);
+        entry.value = Some(json.to_string());
+        let bytes = model.encode_to_vec();
+        match onnx::OrtEngine::from_bytes(&bytes, &onnx::EngineOptions::default()) {
+            Ok(_) => panic!("the engine took the edited config"),
+            Err(e) => e.to_string(),
+        }
+    };
+    let e = with_config(&|j| j["transformer"]["d_modle"] = 64.into());
+    assert!(
+        e.contains(
+            "\"bevgraph.config\": settings this bevgraph does not know: transformer.d_modle"
+        ),
+        "{e}"
+    );
+    let e = with_config(&|j| j["transformer"]["d_model"] = 1_000_000.into());
+    assert!(e.contains("transformer.d_model"), "{e}");
+}
