@@ -216,3 +216,158 @@ fn a_datasets_ground_truth_and_bad_input() {
     let xml = std::fs::read_to_string(out.join("e.osm")).expect("e.osm");
     assert!(xml.contains("<osm") && !xml.contains("<relation"), "{xml}");
 }
+
+/// `--global` on the real nuScenes frame (`testdata/nuscenes-frame` as nuScenes tables,
+/// prepared by `prepare`'s rules): every object of the exported GeoJSON, read back from
+/// latitude and longitude at the map's origin (the devkit's for `singapore-onenorth`, the
+/// default), has its centre where the frame's `sample_annotation` puts the box in the global
+/// frame; a synthetic dataset (no poses) and a scene file without `--poses` are refused.
+#[test]
+fn global_maps_put_the_real_frames_boxes_where_nuscenes_has_them() {
+    use crate::nuscenes_common::{build_root, frame_dir};
+    use sources::{NuScenesOptions, NuScenesSource, PrepareOptions, run_prepare};
+
+    let tmp = tempfile::tempdir().expect("tmp");
+    let root = build_root(&frame_dir().join("CAM_FRONT.jpg"));
+    let src = NuScenesSource::open(root.path(), Some("v1.0-mini"), NuScenesOptions::default())
+        .expect("the frame's tables open");
+    let data = tmp.path().join("frame");
+    run_prepare(&src, &data, &PrepareOptions::default(), &|_, _| {}).expect("prepare runs");
+    let ds = dataset::Dataset::open(&data).expect("opens");
+    let sample = &ds.samples[0];
+    let pose = sample
+        .global
+        .as_ref()
+        .expect("a nuScenes sample has its pose");
+    assert_eq!(pose.map, "singapore-onenorth");
+    assert!(!sample.scene.objects.is_empty());
+
+    let out = tmp.path().join("city");
+    let o = ok(bevgraph(&[
+        "export-map",
+        "--scenes",
+        s(&data),
+        "--global",
+        "--format",
+        "geojson",
+        "--out",
+        s(&out),
+    ]));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("(the dataset's global frame)"),
+        "{o:?}"
+    );
+    let file = out.join(format!("{}.geojson", sample.token));
+    let geo: Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).expect("geojson")).expect("JSON");
+    let frame = maps::LocalFrame::new([1.2882100868743724, 103.78475189208984]);
+    let annotations: Value = serde_json::from_str(
+        &std::fs::read_to_string(root.path().join("v1.0-mini/sample_annotation.json"))
+            .expect("annotations"),
+    )
+    .expect("JSON");
+    let centres: Vec<[f64; 2]> = annotations
+        .as_array()
+        .expect("a table")
+        .iter()
+        .map(|a| {
+            let t = &a["translation"];
+            [t[0].as_f64().expect("x"), t[1].as_f64().expect("y")]
+        })
+        .collect();
+    let mut objects = 0;
+    for f in geo["features"].as_array().expect("features") {
+        if f["properties"]["kind"] != "object" {
+            continue;
+        }
+        objects += 1;
+        let ring = f["geometry"]["coordinates"][0].as_array().expect("a ring");
+        // The ring is closed: its first four corners.
+        let corners: Vec<[f64; 2]> = ring[..4]
+            .iter()
+            .map(|c| {
+                let (lon, lat) = (c[0].as_f64().expect("lon"), c[1].as_f64().expect("lat"));
+                frame.local([lat, lon])
+            })
+            .collect();
+        let c = [
+            corners.iter().map(|p| p[0]).sum::<f64>() / 4.0,
+            corners.iter().map(|p| p[1]).sum::<f64>() / 4.0,
+        ];
+        let nearest = centres
+            .iter()
+            .map(|a| (a[0] - c[0]).hypot(a[1] - c[1]))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            nearest < 1e-3,
+            "object at {c:?}: the nearest annotation is {nearest} m away"
+        );
+    }
+    assert_eq!(objects, sample.scene.objects.len());
+
+    // Without poses: said why.
+    let refused = |args: &[&str], want: &str| {
+        let o = bevgraph(args);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(err.contains(want), "{want:?} not in {err}");
+    };
+    let synth = tmp.path().join("synth");
+    ok(bevgraph(&[
+        "synth",
+        "--out",
+        s(&synth),
+        "--samples",
+        "1",
+        "--seed",
+        "5",
+        "--size",
+        "200x112",
+        "--threads",
+        "1",
+    ]));
+    let bad_out = tmp.path().join("bad");
+    refused(
+        &[
+            "export-map",
+            "--scenes",
+            s(&synth),
+            "--global",
+            "--format",
+            "geojson",
+            "--out",
+            s(&bad_out),
+        ],
+        "has no global pose",
+    );
+    let scenes = tmp.path().join("one.jsonl");
+    std::fs::write(&scenes, format!("{}\n", SCENE)).expect("write");
+    refused(
+        &[
+            "export-map",
+            "--scenes",
+            s(&scenes),
+            "--global",
+            "--format",
+            "geojson",
+            "--out",
+            s(&bad_out),
+        ],
+        "--poses DATASET_DIR",
+    );
+    refused(
+        &[
+            "export-map",
+            "--scenes",
+            s(&scenes),
+            "--global",
+            "--poses",
+            s(&data),
+            "--format",
+            "geojson",
+            "--out",
+            s(&bad_out),
+        ],
+        "no sample has the token \"fork/merge\"",
+    );
+}

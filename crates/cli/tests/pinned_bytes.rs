@@ -83,7 +83,7 @@ fn synth_export_and_prepare_write_the_pinned_bytes() {
         ),
         (
             "prepare",
-            "b1e165f33fa8ee8b93e26c0f89e3d9d5b5dc876bf9b8ff8f1277982321d4e0de",
+            "d242a1d9a3eef669f76fda2024b03f1fbf581135e074a0db1c89cd5c3d8823bf",
         ),
     ];
     for ((name, g), (_, w)) in got.iter().zip(want) {

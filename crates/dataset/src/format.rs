@@ -24,6 +24,11 @@
 //! - `camera`: the pinhole intrinsics of the image as stored (pixels); `camera_height` the
 //!   camera's height above the ground (metres); `pitch` (positive looks down) and `roll`
 //!   (radians) relative to the ground plane.
+//! - `global` (optional; real sources write it, synthetic samples have none): where the
+//!   BEV frame lies in the dataset's global frame, `{"map":"boston-seaport",
+//!   "bev_to_map":[[a,b,c],[d,e,f]]}`: the map's name (a nuScenes location, an Argoverse 2
+//!   city) and the affine map `[X, Y] = M [x, z, 1]` of BEV metres onto its ground plane
+//!   ([`GlobalPose`]; `bevgraph export-map --global` uses it).
 //! - `scene`: the ground truth in the scene JSON format (metres, camera-aligned BEV frame);
 //!   its `token` equals the record's, and its `visibility` is the mask's path relative to
 //!   the dataset directory (the scene format's rule: relative to the file's directory).
@@ -36,7 +41,7 @@ use std::collections::BTreeMap;
 use std::io::{self, Write};
 use std::path::{Component, Path, PathBuf};
 
-use geom::{Mask, Parametrisation, Pinhole, Roi};
+use geom::{BevToMap, Mask, Parametrisation, Pinhole, Roi};
 use scene::{ClassList, ReadOptions, Scene, SceneError, Source};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -435,8 +440,32 @@ pub struct Sample {
     pub roll: f64,
     /// Whether traffic keeps left.
     pub left_hand_traffic: bool,
+    /// Where the BEV frame lies in the source's global frame, when the source knows.
+    pub global: Option<GlobalPose>,
     /// The ground truth; its token is set to the sample's, its visibility by the writer.
     pub scene: Scene,
+}
+
+/// Where a sample's BEV frame lies in its dataset's global frame (`global` in
+/// `samples.jsonl`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GlobalPose {
+    /// The map the global frame belongs to: a nuScenes location (`boston-seaport`), an
+    /// Argoverse 2 city (`PIT`).
+    pub map: String,
+    /// BEV metres onto the map's ground plane (X east, Y north, metres).
+    pub bev_to_map: BevToMap,
+}
+
+impl GlobalPose {
+    /// The record's JSON object, `{"map":..,"bev_to_map":[[..],[..]]}`.
+    fn to_json(&self) -> String {
+        format!(
+            "{{\"map\":{},\"bev_to_map\":{}}}",
+            js(&self.map),
+            js(&self.bev_to_map.0)
+        )
+    }
 }
 
 impl Sample {
@@ -456,6 +485,7 @@ impl Sample {
             pitch: rig.pitch,
             roll: rig.roll,
             left_hand_traffic,
+            global: None,
             scene,
         }
     }
@@ -480,6 +510,8 @@ pub struct SampleRecord {
     pub roll: f64,
     /// Whether traffic keeps left.
     pub left_hand_traffic: bool,
+    /// Where the BEV frame lies in the source's global frame, when the source knows.
+    pub global: Option<GlobalPose>,
     /// The ground truth; `scene.visibility` is the mask's path relative to the dataset
     /// directory.
     pub scene: Scene,
@@ -490,7 +522,7 @@ impl SampleRecord {
     pub fn to_json_line(&self) -> String {
         let c = &self.camera;
         format!(
-            "{{\"token\":{},\"split\":{},\"image\":{},\"camera\":{{\"fx\":{},\"fy\":{},\"cx\":{},\"cy\":{},\"width\":{},\"height\":{}}},\"camera_height\":{},\"pitch\":{},\"roll\":{},\"left_hand_traffic\":{},\"scene\":{}}}",
+            "{{\"token\":{},\"split\":{},\"image\":{},\"camera\":{{\"fx\":{},\"fy\":{},\"cx\":{},\"cy\":{},\"width\":{},\"height\":{}}},\"camera_height\":{},\"pitch\":{},\"roll\":{},\"left_hand_traffic\":{}{},\"scene\":{}}}",
             js(&self.token),
             js(&self.split),
             js(&self.image),
@@ -504,6 +536,9 @@ impl SampleRecord {
             js(&self.pitch),
             js(&self.roll),
             self.left_hand_traffic,
+            self.global
+                .as_ref()
+                .map_or(String::new(), |g| format!(",\"global\":{}", g.to_json())),
             js(&self.scene),
         )
     }
@@ -868,6 +903,7 @@ pub fn store_sample(
         pitch: sample.pitch,
         roll: sample.roll,
         left_hand_traffic: sample.left_hand_traffic,
+        global: sample.global,
         scene,
     })
 }
@@ -1066,6 +1102,17 @@ struct RawCamera {
     height: u32,
 }
 
+/// The `global` object of a `samples.jsonl` line.
+#[derive(Deserialize)]
+#[serde(
+    deny_unknown_fields,
+    expecting = "a global pose object (map, bev_to_map)"
+)]
+struct RawGlobal {
+    map: String,
+    bev_to_map: [[f64; 3]; 2],
+}
+
 /// A `samples.jsonl` line as written: its types and ranges checked by serde (the errors
 /// with their field path), its token, files and scene by [`parse_record`].
 #[derive(Deserialize)]
@@ -1084,6 +1131,8 @@ struct RawRecord {
     roll: f64,
     #[serde(deserialize_with = "boolean")]
     left_hand_traffic: bool,
+    #[serde(default)]
+    global: Option<RawGlobal>,
     /// Read as a value, so that a syntax error in it has its path; parsed as a ground-truth
     /// scene by `scene::parse_scene`.
     scene: Value,
@@ -1150,6 +1199,22 @@ fn parse_record(
     if let Some(v) = &scene.visibility {
         check_file(v, "scene.visibility", dir, ctx)?;
     }
+    let global = match raw.global {
+        None => None,
+        Some(g) => {
+            let bev_to_map = BevToMap(g.bev_to_map);
+            if !bev_to_map.is_valid() {
+                return Err(ctx.err(
+                    "global.bev_to_map",
+                    "expected an affine map of the plane (finite, its 2 x 2 part invertible)",
+                ));
+            }
+            Some(GlobalPose {
+                map: g.map,
+                bev_to_map,
+            })
+        }
+    };
     let cam = raw.camera;
     Ok(SampleRecord {
         token: raw.token,
@@ -1167,6 +1232,7 @@ fn parse_record(
         pitch: raw.pitch,
         roll: raw.roll,
         left_hand_traffic: raw.left_hand_traffic,
+        global,
         scene,
     })
 }
@@ -1363,13 +1429,20 @@ mod tests {
                 Parametrisation::ChordLength,
             );
             let split = if i == 1 { Split::Val } else { Split::Train };
-            let sample = Sample::from_rig(
+            let mut sample = Sample::from_rig(
                 format!("s-{i:03}"),
                 split,
                 &rig,
                 w.left_hand_traffic,
                 g.scene,
             );
+            // The first sample has a global pose (a real source's), the others none.
+            if i == 0 {
+                sample.global = Some(GlobalPose {
+                    map: "boston-seaport".into(),
+                    bev_to_map: BevToMap([[0.0, -1.0, 100.5], [1.0, 0.0, -20.25]]),
+                });
+            }
             let image = if i == 2 { jpeg(16, 8) } else { png(16, 8) };
             records.push(
                 writer
@@ -1497,6 +1570,21 @@ mod tests {
                     r#": split: expected "train", "val" or "unassigned", found the string "test""#
                 ),
             "{e}"
+        );
+
+        write_fresh(d);
+        edit_line(d, 1, |l| {
+            l.replacen(
+                r#""bev_to_map":[[0.0,-1.0,100.5],[1.0,0.0,-20.25]]"#,
+                r#""bev_to_map":[[1.0,2.0,0.0],[2.0,4.0,0.0]]"#,
+                1,
+            )
+        });
+        assert_eq!(
+            open_err(d),
+            format!(
+                "{name}:1: global.bev_to_map: expected an affine map of the plane (finite, its 2 x 2 part invertible)"
+            )
         );
 
         write_fresh(d);

@@ -222,6 +222,39 @@ impl Roi {
     }
 }
 
+/// Where the BEV plane lies in a map: the affine map `[X, Y] = M [x, z, 1]` of BEV metres
+/// `[x, z]` onto a dataset's global ground plane (nuScenes' log map, an Argoverse 2 city),
+/// X east and Y north, metres. For nuScenes it is the exact inverse of the ground truth's
+/// map-plane-to-BEV transform (the camera's x and z axes projected onto the map plane, so
+/// not quite a rotation: z distances carry the reference code's `1 / cos(pitch)`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BevToMap(pub [[f64; 3]; 2]);
+
+impl BevToMap {
+    /// The map point of the BEV point `p`.
+    pub fn point(&self, [x, z]: Point) -> Point {
+        let m = &self.0;
+        [
+            m[0][0] * x + m[0][1] * z + m[0][2],
+            m[1][0] * x + m[1][1] * z + m[1][2],
+        ]
+    }
+
+    /// The map vector of the BEV vector `v` (the linear part only).
+    pub fn vector(&self, [x, z]: Point) -> Point {
+        let m = &self.0;
+        [m[0][0] * x + m[0][1] * z, m[1][0] * x + m[1][1] * z]
+    }
+
+    /// Every entry finite and the linear part invertible (it keeps or turns the plane, does
+    /// not flatten it).
+    pub fn is_valid(&self) -> bool {
+        let m = &self.0;
+        let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+        m.iter().flatten().all(|v| v.is_finite()) && det.abs() > 1e-9
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -322,5 +355,17 @@ mod tests {
         assert!(roi.contains([25.0, 50.0]));
         assert!(!roi.contains([25.000001, 10.0]));
         assert!(!roi.contains([0.0, f64::NAN]));
+    }
+
+    #[test]
+    fn bev_to_map_moves_points_and_turns_vectors() {
+        // A camera at (100, 200) facing west (BEV z = map -X), its right (BEV x) = map +Y.
+        let m = BevToMap([[0.0, -1.0, 100.0], [1.0, 0.0, 200.0]]);
+        assert!(m.is_valid());
+        assert_eq!(m.point([0.0, 0.0]), [100.0, 200.0]);
+        assert_eq!(m.point([2.0, 10.0]), [90.0, 202.0]);
+        assert_eq!(m.vector([2.0, 10.0]), [-10.0, 2.0]);
+        assert!(!BevToMap([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0]]).is_valid());
+        assert!(!BevToMap([[1.0, 0.0, f64::NAN], [0.0, 1.0, 0.0]]).is_valid());
     }
 }

@@ -59,7 +59,7 @@ pub use boxes::{BevBox, normalise_yaw};
 pub use camera::Pinhole;
 pub use distance::{chamfer, directed_chamfer, discrete_frechet, distance};
 pub use error::GeomError;
-pub use frame::Roi;
+pub use frame::{BevToMap, Roi};
 pub use polygon::{box_iou, clip_convex, convex_iou, signed_area};
 pub use raster::{Mask, Spans, box_cells, rasterise_convex, round_half_even};
 pub use rng::Rng;

@@ -8,7 +8,9 @@
 //! frame takes BEV x as local x (east) and BEV z as local y (north); local coordinates
 //! become latitude and longitude by the local tangent plane (east-north-up on WGS84) at
 //! [`MapOptions::origin`] ([`LocalFrame`]), as Lanelet2's `LocalCartesianProjector` reads
-//! them back.
+//! them back. [`scene_on_map`] moves a scene onto a dataset's global frame first (a
+//! sample's recorded [`BevToMap`]), so that local x and y are the map's X (east) and Y
+//! (north).
 //!
 //! # Geometry
 //!
@@ -27,8 +29,34 @@ pub mod geojson;
 pub mod lanelet2;
 pub mod opendrive;
 
-use geom::{Bezier, Point};
-use scene::{LaneGraph, Scene};
+use geom::{BevToMap, Bezier, Point};
+use scene::{LaneGraph, Object, Scene};
+
+/// `scene` moved from its BEV frame onto its map's ground plane by `m`, as a scene whose
+/// `x` is the map's X (east) and `z` its Y (north): lanes' control points (an affine map
+/// keeps a Bezier curve a Bezier curve of the mapped points), object centres, headings and
+/// extents (along the mapped heading and across it).
+pub fn scene_on_map(scene: &Scene, m: &BevToMap) -> Scene {
+    let mut out = scene.clone();
+    for lane in &mut out.lanes.lanes {
+        for p in &mut lane.points {
+            *p = m.point(*p);
+        }
+    }
+    for o in &mut out.objects {
+        let (s, c) = o.yaw.sin_cos();
+        let along = m.vector([c, s]);
+        let across = m.vector([-s, c]);
+        *o = Object {
+            center: m.point(o.center),
+            length: o.length * along[0].hypot(along[1]),
+            width: o.width * across[0].hypot(across[1]),
+            yaw: Object::normalize_yaw(along[1].atan2(along[0])),
+            ..o.clone()
+        };
+    }
+    out
+}
 
 /// How a scene becomes a map.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -287,3 +287,40 @@ fn opendrive_reference_lines_are_the_bezier_curves_exactly() {
         .collect();
     assert_eq!(pairs, vec![("1", "2"), ("1", "3")]);
 }
+
+#[test]
+fn scenes_move_onto_their_map() {
+    // A camera at (100, 200) facing west: BEV z = map -X, BEV x (right) = map +Y; its z
+    // axis stretched by 2 to check that extents follow the mapped axes.
+    let m = BevToMap([[0.0, -2.0, 100.0], [1.0, 0.0, 200.0]]);
+    let scene = fork();
+    let moved = scene_on_map(&scene, &m);
+    assert_eq!(moved.lanes.edges, scene.lanes.edges);
+    for (a, b) in moved.lanes.lanes.iter().zip(&scene.lanes.lanes) {
+        assert_eq!(a.score, b.score);
+        for (p, q) in a.points.iter().zip(&b.points) {
+            assert_eq!(*p, [100.0 - 2.0 * q[1], 200.0 + q[0]]);
+        }
+    }
+    let (o, was) = (&moved.objects[0], &scene.objects[0]);
+    assert_eq!(o.center, m.point(was.center));
+    // Heading along BEV +z (yaw pi/2) becomes map -X (yaw 0 after the half-turn), twice as
+    // long; across it, BEV x becomes map +Y, the width kept.
+    let car = Object {
+        yaw: std::f64::consts::FRAC_PI_2,
+        ..was.clone()
+    };
+    let turned = scene_on_map(
+        &Scene {
+            objects: vec![car.clone()],
+            ..scene.clone()
+        },
+        &m,
+    )
+    .objects
+    .remove(0);
+    assert!(turned.yaw.abs() < 1e-12, "{}", turned.yaw);
+    assert!((turned.length - 2.0 * car.length).abs() < 1e-12);
+    assert!((turned.width - car.width).abs() < 1e-12);
+    assert_eq!(turned.class, car.class);
+}

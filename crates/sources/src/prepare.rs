@@ -42,8 +42,8 @@ use scene::{ClassList, Scene};
 use serde::{Deserialize, Serialize};
 
 use dataset::{
-    Counts, DataError, DatasetMeta, META_FILE, SAMPLES_FILE, Sample, SampleRecord, Split,
-    count_splits, parse_record_line, store_sample, write_index,
+    Counts, DataError, DatasetMeta, GlobalPose, META_FILE, SAMPLES_FILE, Sample, SampleRecord,
+    Split, count_splits, parse_record_line, store_sample, write_index,
 };
 
 /// The summary file written at the end of a run.
@@ -112,6 +112,9 @@ pub struct PreparedSample {
     pub roll: f64,
     /// Whether traffic keeps left.
     pub left_hand_traffic: bool,
+    /// Where the BEV frame lies in the source's global frame (the map's name and the
+    /// BEV-to-map transform), when the source has poses.
+    pub global: Option<GlobalPose>,
     /// The ground truth (metres, camera-aligned BEV frame).
     pub scene: Scene,
     /// The visibility mask on the dataset's grid, if the source has one.
@@ -616,6 +619,7 @@ impl ChunkRun<'_> {
             pitch: p.pitch,
             roll: p.roll,
             left_hand_traffic: p.left_hand_traffic,
+            global: p.global,
             scene: p.scene,
         };
         store_sample(
@@ -798,6 +802,7 @@ mod tests {
                 pitch: s.pitch,
                 roll: s.roll,
                 left_hand_traffic: s.left_hand_traffic,
+                global: s.global,
                 scene: s.scene,
                 visibility,
             }))

@@ -524,3 +524,35 @@ fn an_image_of_another_shape_is_skipped_and_a_full_size_one_keeps_the_camera() {
     assert_eq!(s.split, Split::Unassigned);
     assert!((s.camera_height - log.camera.height()).abs() < 1e-12);
 }
+
+/// The sample's `global` pose takes a BEV point back to the city where the ground truth
+/// took it from: every centerline point of the lanes in view (5 to 50 m ahead), moved into
+/// the camera frame and kept as `(x, z)` as the ground truth does, lands within 0.05 m of
+/// its city `(X, Y)` (measured: 0.016 m at worst; the BEV point is put on the ground below the camera; the road's slope
+/// and the lane's height make the rest); the city is the map archive's.
+#[test]
+fn the_global_pose_takes_bev_points_back_to_the_city() {
+    let log = read_log();
+    assert_eq!(log.city, "PIT");
+    let ts = log.poses.timestamps[log.poses.len() / 2];
+    let m = log.bev_to_city(ts).expect("the pose exists");
+    assert!(m.is_valid());
+    let camera_from_city = log.camera_from_city(ts).expect("the pose exists");
+    let (mut n, mut worst) = (0, 0.0f64);
+    for line in &log.centerlines {
+        for p in line {
+            let q = camera_from_city * Point3::new(p[0], p[1], p[2]);
+            if !(5.0..50.0).contains(&q.z) || q.x.abs() > 25.0 {
+                continue;
+            }
+            let back = m.point([q.x, q.z]);
+            worst = worst.max((back[0] - p[0]).hypot(back[1] - p[1]));
+            n += 1;
+        }
+    }
+    println!("{n} centerline points in view, worst {worst:.3} m");
+    assert!(n > 20, "{n} points");
+    assert!(worst < 0.05, "worst {worst} m");
+    // No pose at a time the log does not have.
+    assert!(log.bev_to_city(ts + 1).is_none());
+}

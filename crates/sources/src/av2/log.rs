@@ -14,7 +14,7 @@
 
 use std::path::{Path, PathBuf};
 
-use geom::{Mask, Pinhole, Point};
+use geom::{BevToMap, Mask, Pinhole, Point};
 use nalgebra::{Isometry3, Point3 as NPoint3, Quaternion, Translation3, UnitQuaternion};
 use scene::{LaneGraph, Scene};
 
@@ -329,6 +329,10 @@ pub struct Av2Log {
     /// Its split (from the parent directory's name: `train`, `val`; anything else, `test`
     /// included, is unassigned).
     pub split: Split,
+    /// Its city's code (`PIT`, `MIA`, ...: from the map archive's name
+    /// `log_map_archive_<log>____<CITY>_city_<id>.json`; `unknown` when the name has none):
+    /// the name of the city frame the poses are in.
+    pub city: String,
     /// The vector map.
     pub map: Av2Map,
     /// Centerline of each lane of `map.lanes` (same order), city frame.
@@ -431,6 +435,19 @@ pub(crate) fn split_of(log_dir: &Path) -> Split {
     }
 }
 
+/// The city code in a map archive's name (`..____PIT_city_47896.json` -> `PIT`).
+fn city_of(archive: &Path) -> String {
+    archive
+        .file_name()
+        .and_then(|n| n.to_str())
+        .and_then(|n| n.rsplit_once("____"))
+        .and_then(|(_, rest)| rest.split_once("_city_"))
+        .map(|(city, _)| city)
+        .filter(|c| !c.is_empty() && c.chars().all(|ch| ch.is_ascii_alphanumeric()))
+        .unwrap_or("unknown")
+        .to_owned()
+}
+
 impl Av2Log {
     /// Reads the log in `log_dir`.
     pub fn read(log_dir: &Path) -> Result<Av2Log, DataError> {
@@ -440,7 +457,9 @@ impl Av2Log {
             .filter(|n| !n.is_empty())
             .ok_or_else(|| invalid(log_dir, "", "expected a log directory named by its log id"))?
             .to_owned();
-        let map = Av2Map::read(&Av2Map::find(log_dir)?)?;
+        let archive = Av2Map::find(log_dir)?;
+        let city = city_of(&archive);
+        let map = Av2Map::read(&archive)?;
         let centerlines = map.lanes.iter().map(LaneSegment::centerline).collect();
         let poses = EgoPoses::read(&log_dir.join(POSES_FILE))?;
         let camera = CameraCalibration::read(log_dir, FRONT_CAMERA)?;
@@ -463,6 +482,7 @@ impl Av2Log {
         let lidar_sweeps = find_sweeps(log_dir)?;
         Ok(Av2Log {
             lidar_sweeps,
+            city,
             id,
             dir: log_dir.to_path_buf(),
             split,
@@ -513,6 +533,22 @@ impl Av2Log {
             sweep_ns: sweep,
             occluded,
         }))
+    }
+
+    /// BEV `(x, z)` onto the city's ground plane at `timestamp_ns` (the sample's `global`
+    /// pose), if the log has the ego pose then: a BEV point is taken on the ground
+    /// [`CameraCalibration::height`] below the camera, so that `(X, Y)` is where the ground
+    /// truth's camera-frame `(x, z)` came from up to the ground's slope.
+    pub fn bev_to_city(&self, timestamp_ns: i64) -> Option<BevToMap> {
+        let city_from_camera = self.camera_from_city(timestamp_ns)?.inverse();
+        let r = city_from_camera.rotation.to_rotation_matrix();
+        let r = r.matrix();
+        let t = city_from_camera.translation.vector;
+        let h = self.camera.height();
+        Some(BevToMap([
+            [r[(0, 0)], r[(0, 2)], t.x + h * r[(0, 1)]],
+            [r[(1, 0)], r[(1, 2)], t.y + h * r[(1, 1)]],
+        ]))
     }
 
     /// `camera <- city` at `timestamp_ns`, if the log has the ego pose then.

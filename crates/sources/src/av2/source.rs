@@ -8,7 +8,7 @@ use super::feather::invalid;
 use super::log::{Av2Log, POSES_FILE};
 use super::{AV2_GT_VERSION, Av2Options, CATEGORY_CLASSES, FRONT_CAMERA};
 use crate::prepare::{PrepareSource, PreparedSample, SampleOutcome};
-use dataset::{DataError, DatasetMeta, GeneratorMeta, Split};
+use dataset::{DataError, DatasetMeta, GeneratorMeta, GlobalPose, Split};
 
 /// Skip reason: the image on disk is not the camera's size or a resized copy of it.
 pub const SKIP_IMAGE_ASPECT: &str = "image size is not the camera's (nor a resized copy of it)";
@@ -316,6 +316,10 @@ impl PrepareSource for Av2Source {
             pitch,
             roll,
             left_hand_traffic: false,
+            global: log.bev_to_city(*ts).map(|bev_to_map| GlobalPose {
+                map: log.city.clone(),
+                bev_to_map,
+            }),
             scene,
             visibility: Some(visibility),
         }))

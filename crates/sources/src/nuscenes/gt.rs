@@ -26,7 +26,7 @@
 //! numpy's rounding); a grid node is occluded when no point on its ray reaches its depth.
 //! The visibility mask is FOV ∧ ¬occluded; without a lidar sweep it is the FOV mask.
 
-use geom::{Mask, Parametrisation, Pinhole, Point, Roi, round_half_even};
+use geom::{BevToMap, Mask, Parametrisation, Pinhole, Point, Roi, round_half_even};
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use scene::{ClassList, LaneGraph, Object, Scene};
 
@@ -84,7 +84,9 @@ pub fn isometry(translation: [f64; 3], rotation: [f64; 4]) -> Option<Isometry3<f
 /// [module docs](self)).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BevAffine {
-    /// Inverse of the 2 × 2 block, row-major.
+    /// The 2 × 2 block (BEV to map plane), row-major.
+    fwd: [[f64; 2]; 2],
+    /// Its inverse.
     inv: [[f64; 2]; 2],
     /// The camera's position in the map plane.
     origin: Point,
@@ -103,6 +105,7 @@ impl BevAffine {
         }
         let t = camera_to_global.translation.vector;
         Some(BevAffine {
+            fwd: [[a, b], [c, d]],
             inv: [[d / det, -b / det], [-c / det, a / det]],
             origin: [t[0], t[1]],
         })
@@ -111,6 +114,13 @@ impl BevAffine {
     /// The camera's position in the map plane (global x, y).
     pub fn origin(&self) -> Point {
         self.origin
+    }
+
+    /// The inverse: BEV `(x, z)` onto the map plane `(X, Y)`, exactly (the sample's
+    /// `global` pose).
+    pub fn to_map(&self) -> BevToMap {
+        let ([a, b], [c, d]) = (self.fwd[0], self.fwd[1]);
+        BevToMap([[a, b, self.origin[0]], [c, d, self.origin[1]]])
     }
 
     /// A map-plane point `(X, Y)` in the BEV frame `(x, z)`.
@@ -240,6 +250,8 @@ pub struct SampleGroundTruth {
     pub visibility: Mask,
     /// For each scene lane, its token in the map.
     pub lane_tokens: Vec<String>,
+    /// BEV onto the map plane: where the scene lies in the log's map.
+    pub bev_to_map: BevToMap,
     /// What was found.
     pub stats: NuScenesGtStats,
 }
@@ -359,6 +371,7 @@ pub(crate) fn sample_ground_truth<'a>(
         scene,
         visibility,
         lane_tokens,
+        bev_to_map: tf.to_map(),
         stats,
     })
 }
@@ -418,6 +431,20 @@ mod tests {
         );
         let axis = optical_axis(&cam);
         assert!((axis[0] - 1.0).abs() < 1e-12);
+        // The sample's pose is its exact inverse, for a pitched and rolled camera too.
+        let tilted = Isometry3::from_parts(
+            Translation3::new(-40.0, 7.5, 1.6),
+            cam.rotation * UnitQuaternion::from_euler_angles(0.03, -0.6, 0.01),
+        );
+        for c in [cam, tilted] {
+            let tf = BevAffine::new(&c).expect("a camera looking ahead");
+            let m = tf.to_map();
+            assert_eq!(m.point([0.0, 0.0]), tf.origin());
+            for q in [[110.0, 202.0], [-3.0, 55.5], [0.0, 0.0]] {
+                let back = m.point(tf.apply(q));
+                assert!((back[0] - q[0]).abs() < 1e-9 && (back[1] - q[1]).abs() < 1e-9);
+            }
+        }
         // A camera looking straight down has no BEV transform.
         let down = Isometry3::from_parts(
             Translation3::new(0.0, 0.0, 10.0),

@@ -19,7 +19,7 @@ use super::split::pon_split;
 use super::tables::{CalibratedSensorRecord, Record, SampleDataRecord};
 use crate::prepare::{PrepareSource, PreparedSample, SampleOutcome};
 use dataset::groundtruth::{MIN_VISIBLE_CELLS, NEAR_DISTANCE};
-use dataset::{DataError, DatasetMeta, GeneratorMeta};
+use dataset::{DataError, DatasetMeta, GeneratorMeta, GlobalPose};
 
 /// Version of the nuScenes ground truth's rules (recorded in `dataset.json`).
 pub const NUSCENES_GT_VERSION: u32 = 1;
@@ -355,6 +355,10 @@ impl PrepareSource for NuScenesSource {
             pitch,
             roll,
             left_hand_traffic: log.location.starts_with("singapore"),
+            global: Some(GlobalPose {
+                map: log.location.clone(),
+                bev_to_map: gt.bev_to_map,
+            }),
             scene,
             visibility: Some(gt.visibility),
         }))
