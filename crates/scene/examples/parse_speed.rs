@@ -1,8 +1,17 @@
 //! Measures how fast scene files parse: writes a synthetic prediction file (default
-//! 10,000 scenes × 40 lanes, 40 × 40 association, 20 objects) and reads it back.
+//! 10,000 scenes × 40 lanes, 40 × 40 association, 20 objects) and reads it back, beside
+//! serde_json alone and beside the reader serde's derive would give (`Derived`: the same
+//! fields, unknown keys collected by `serde_ignored`, no validation): the yardstick for
+//! keeping `scene::de`'s hand-written visitors.
+//!
+//! With `cap LANES scene|derived`, it writes one scene of LANES lanes (a hostile file:
+//! `scene::MAX_LANES` is 1000) and reads it with one reader, printing the time and the
+//! process's peak resident memory: run once per reader, each in its own process.
 //!
 //! ```text
 //! cargo run --release -p scene --example parse_speed -- [SCENES] [LANES] [OBJECTS]
+//! cargo run --release -p scene --example parse_speed -- cap 3000000 scene
+//! cargo run --release -p scene --example parse_speed -- cap 3000000 derived
 //! ```
 
 use std::time::Instant;
@@ -58,11 +67,113 @@ fn synth(n_scenes: usize, n_lanes: usize, n_objects: usize, with_association: bo
         .collect()
 }
 
+/// A scene as serde's derive reads it (the replacement `scene::de` is measured against).
+#[derive(serde::Deserialize)]
+#[allow(dead_code)]
+struct Derived {
+    token: String,
+    lanes: Vec<DerivedLane>,
+    #[serde(default)]
+    edges: Vec<[usize; 2]>,
+    #[serde(default)]
+    association: Option<Vec<Vec<f64>>>,
+    #[serde(default)]
+    objects: Vec<DerivedObject>,
+}
+
+#[derive(serde::Deserialize)]
+#[allow(dead_code)]
+struct DerivedLane {
+    points: Vec<[f64; 2]>,
+    #[serde(default)]
+    score: Option<f64>,
+}
+
+#[derive(serde::Deserialize)]
+#[allow(dead_code)]
+struct DerivedObject {
+    class: String,
+    center: [f64; 2],
+    length: f64,
+    width: f64,
+    yaw: f64,
+    #[serde(default)]
+    score: Option<f64>,
+}
+
+/// One line through `Derived`, its unknown keys collected.
+fn derived(line: &str) -> Result<(Derived, Vec<String>), serde_json::Error> {
+    let mut unknown = Vec::new();
+    let mut de = serde_json::Deserializer::from_str(line);
+    let v = serde_ignored::deserialize(&mut de, |p| unknown.push(p.to_string()))?;
+    de.end()?;
+    Ok((v, unknown))
+}
+
+/// The process's peak resident memory (`VmHWM`, kB), where /proc has it.
+fn peak_rss_kb() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// `cap LANES READER`: one scene of `lanes` lanes read by `reader`.
+fn cap(lanes: usize, reader: &str) -> Result<(), Box<dyn std::error::Error>> {
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("hostile.jsonl");
+    let mut text = String::with_capacity(lanes * 40 + 64);
+    text.push_str("{\"token\":\"h\",\"lanes\":[");
+    for i in 0..lanes {
+        if i > 0 {
+            text.push(',');
+        }
+        text.push_str("{\"points\":[[0.5,1.5],[1.5,20.5],[2.5,40.5]]}");
+    }
+    text.push_str("],\"edges\":[],\"objects\":[]}\n");
+    std::fs::write(&path, &text)?;
+    let bytes = text.len();
+    drop(text);
+    let before = peak_rss_kb().unwrap_or(0);
+    let t = Instant::now();
+    let outcome = match reader {
+        "scene" => match read_scenes(&path, &ReadOptions::prediction(&ClassList::paper())) {
+            Ok(r) => format!("read {} lanes", r.scenes[0].lanes.len()),
+            Err(e) => format!("refused: {e}"),
+        },
+        "derived" => {
+            let text = std::fs::read_to_string(&path)?;
+            let (scene, _) = derived(text.trim_end())?;
+            let n = scene.lanes.len();
+            if n > scene::MAX_LANES {
+                format!(
+                    "read {n} lanes, then refused (more than {})",
+                    scene::MAX_LANES
+                )
+            } else {
+                format!("read {n} lanes")
+            }
+        }
+        other => return Err(format!("reader {other:?}: expected scene or derived").into()),
+    };
+    let s = t.elapsed().as_secs_f64();
+    let peak = peak_rss_kb().unwrap_or(0);
+    println!(
+        "cap: {reader}, one scene of {lanes} lanes ({:.1} MB): {s:.3} s, peak RSS {:.1} MB (before reading {:.1} MB): {}",
+        bytes as f64 / 1e6,
+        peak as f64 / 1e3,
+        before as f64 / 1e3,
+        outcome.chars().take(120).collect::<String>()
+    );
+    Ok(())
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<usize> = std::env::args()
-        .skip(1)
-        .map(|a| a.parse())
-        .collect::<Result<_, _>>()?;
+    let raw: Vec<String> = std::env::args().skip(1).collect();
+    if raw.first().map(String::as_str) == Some("cap") {
+        let lanes = raw.get(1).ok_or("cap LANES READER")?.parse()?;
+        return cap(lanes, raw.get(2).map_or("scene", String::as_str));
+    }
+    let args: Vec<usize> = raw.iter().map(|a| a.parse()).collect::<Result<_, _>>()?;
     let n_scenes = args.first().copied().unwrap_or(10_000);
     let n_lanes = args.get(1).copied().unwrap_or(40);
     let n_objects = args.get(2).copied().unwrap_or(20);
@@ -124,4 +235,17 @@ fn baseline(path: &std::path::Path) {
         "  serde_json building a Value tree ({n} fields): {:.3} s",
         t.elapsed().as_secs_f64()
     );
+    let mut best = f64::INFINITY;
+    let mut n = 0;
+    for _ in 0..3 {
+        let t = Instant::now();
+        n = 0;
+        for line in text.lines() {
+            if let Ok((d, _)) = derived(line) {
+                n += d.lanes.len();
+            }
+        }
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    println!("  serde derive (Derived, serde_ignored, no validation; {n} lanes): {best:.3} s");
 }
