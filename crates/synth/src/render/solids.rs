@@ -106,20 +106,49 @@ fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
 /// The boxes that make up an object of its class.
 fn parts(o: &WorldObject) -> Vec<Part> {
     let (l, w, h) = (o.length.max(0.05), o.width.max(0.05), o.height.max(0.05));
-    let (hl, hw) = (0.5 * l, 0.5 * w);
-    let body = rgb(o.color);
-    let hash = unit_hash(
-        u64::from(o.color[0]) | u64::from(o.color[1]) << 8 | u64::from(o.color[2]) << 16,
-        (o.length * 1000.0) as u64,
-    );
-    let part = |x: [f64; 2], y: [f64; 2], z: [f64; 2], colour: [f32; 3]| Part {
-        x,
-        y,
-        z,
-        colour,
-        glass: None,
+    let s = Shape {
+        l,
+        w,
+        h,
+        hl: 0.5 * l,
+        hw: 0.5 * w,
+        body: rgb(o.color),
+        hash: unit_hash(
+            u64::from(o.color[0]) | u64::from(o.color[1]) << 8 | u64::from(o.color[2]) << 16,
+            (o.length * 1000.0) as u64,
+        ),
     };
-    let wheels = |axles: &[f64], r: f64, tw: f64| {
+    match o.class.as_str() {
+        "car" => car(&s),
+        "truck" => truck(&s),
+        "bus" => bus(&s),
+        "pedestrian" => pedestrian(&s),
+        "bicycle" => two_wheeler(&s, false),
+        "motorcycle" => two_wheeler(&s, true),
+        _ => vec![part([-s.hl, s.hl], [-s.hw, s.hw], [0.0, h], s.body)],
+    }
+}
+
+/// An object's box and colour, as its parts are cut from them.
+#[derive(Clone, Copy)]
+struct Shape {
+    /// Length, width and height (metres, at least 5 cm).
+    l: f64,
+    w: f64,
+    h: f64,
+    /// Half the length and half the width.
+    hl: f64,
+    hw: f64,
+    /// The body's colour.
+    body: [f32; 3],
+    /// A number in [0, 1) fixed by the colour and the length (the variation of details).
+    hash: f64,
+}
+
+impl Shape {
+    /// Two tyres per axle at `axles` (x of each), radius `r`, tread width `tw`.
+    fn wheels(&self, axles: &[f64], r: f64, tw: f64) -> Vec<Part> {
+        let hw = self.hw;
         let mut v = Vec::new();
         for &ax in axles {
             for y in [[hw - tw, hw], [-hw, -hw + tw]] {
@@ -127,181 +156,243 @@ fn parts(o: &WorldObject) -> Vec<Part> {
             }
         }
         v
-    };
-    match o.class.as_str() {
-        "car" => {
-            let r = (0.22 * h).min(0.34);
-            let mut v = wheels(&[hl - 0.22 * l, -hl + 0.2 * l], r, 0.22f64.min(0.2 * w));
-            let zb = 0.55 * h;
-            // Lights stand 3 cm proud of the body's ends.
-            let inset = 0.03f64.min(0.05 * l);
-            v.push(part(
-                [-hl + inset, hl - inset],
-                [-0.985 * hw, 0.985 * hw],
-                [0.8 * r, zb],
-                body,
-            ));
-            let (lz0, lz1) = (zb - 0.32 * (zb - 0.8 * r), zb - 0.1 * (zb - 0.8 * r));
-            for y in [[0.6 * hw, 0.95 * hw], [-0.95 * hw, -0.6 * hw]] {
-                v.push(part([-hl, -hl + 2.0 * inset], y, [lz0, lz1], TAIL_LIGHT));
-                v.push(part([hl - 2.0 * inset, hl], y, [lz0, lz1], HEAD_LIGHT));
-            }
-            v.push(Part {
-                glass: Some([0.08, 0.88]),
-                ..part(
-                    [-hl + 0.12 * l, hl - 0.33 * l],
-                    [-0.86 * hw, 0.86 * hw],
-                    [zb, h],
-                    body,
-                )
-            });
-            v
-        }
-        "truck" => {
-            let r = 0.5f64.min(0.14 * h);
-            let cab = 2.3f64.min(0.3 * l);
-            let axles: Vec<f64> = if l > 7.0 {
-                vec![hl - 1.1, -hl + 1.3, -hl + 2.5]
-            } else {
-                vec![hl - 0.9, -hl + 1.1]
-            };
-            let mut v = wheels(&axles, r, 0.3f64.min(0.2 * w));
-            let ch = h.min(3.1).max(0.6 * h);
-            let cargo = mix(body, [225.0, 225.0, 220.0], 0.35 + 0.5 * hash as f32);
-            v.push(part(
-                [-hl + 0.2, hl - 0.1],
-                [-0.9 * hw, 0.9 * hw],
-                [0.8 * r, 2.2 * r],
-                [45.0, 45.0, 48.0],
-            ));
-            v.push(Part {
-                glass: Some([0.6, 0.9]),
-                ..part([hl - cab, hl], [-hw, hw], [1.2 * r, ch], body)
-            });
-            v.push(part([-hl, hl - cab - 0.2], [-hw, hw], [2.2 * r, h], cargo));
-            v
-        }
-        "bus" => {
-            let r = 0.5f64.min(0.14 * h);
-            let mut v = wheels(&[hl - 0.2 * l, -hl + 0.22 * l], r, 0.3f64.min(0.2 * w));
-            let skirt = mix(body, [30.0, 30.0, 30.0], 0.6);
-            v.push(part(
-                [-hl, hl],
-                [-0.99 * hw, 0.99 * hw],
-                [0.8 * r, 1.3 * r],
-                skirt,
-            ));
-            v.push(Part {
-                glass: Some([0.3, 0.78]),
-                ..part([-hl, hl], [-hw, hw], [1.3 * r, h], body)
-            });
-            v
-        }
-        "pedestrian" => {
-            let trousers = [
-                [40.0, 42.0, 60.0],
-                [30.0, 30.0, 32.0],
-                [90.0, 90.0, 95.0],
-                [150.0, 130.0, 100.0],
-            ][(hash * 4.0) as usize % 4];
-            let skin = mix(
-                [235.0, 195.0, 160.0],
-                [95.0, 65.0, 45.0],
-                (hash * 7.0).fract() as f32,
-            );
-            let (bx, by) = ((0.3 * l).min(0.2), (0.4 * w).min(0.26));
-            let head = (0.12 * h).min(0.22);
-            vec![
-                part(
-                    [-0.7 * bx, 0.7 * bx],
-                    [-0.75 * by, 0.75 * by],
-                    [0.0, 0.48 * h],
-                    trousers,
-                ),
-                part([-bx, bx], [-by, by], [0.48 * h, h - head - 0.04], body),
-                part(
-                    [-0.5 * head, 0.5 * head],
-                    [-0.45 * head, 0.45 * head],
-                    [h - head, h],
-                    skin,
-                ),
-            ]
-        }
-        "bicycle" | "motorcycle" => {
-            let motor = o.class == "motorcycle";
-            // Two wheels (thin, with a gap between them), a frame or body, a rider.
-            let r = if motor {
-                0.32f64.min(0.16 * l)
-            } else {
-                0.34f64.min(0.2 * l)
-            }
-            .min(0.25 * h);
-            let tw = if motor {
-                0.07f64.min(0.2 * w)
-            } else {
-                0.025f64.min(0.2 * w)
-            };
-            let mut v = vec![
-                part([-hl, -hl + 2.0 * r], [-tw, tw], [0.0, 2.0 * r], TYRE),
-                part([hl - 2.0 * r, hl], [-tw, tw], [0.0, 2.0 * r], TYRE),
-            ];
-            if motor {
-                v.push(part(
-                    [-hl + 0.6 * r, hl - 0.6 * r],
-                    [-0.6 * hw, 0.6 * hw],
-                    [0.8 * r, 2.6 * r],
-                    body,
-                ));
-            } else {
-                v.push(part(
-                    [-hl + r, hl - r],
-                    [-0.8 * tw, 0.8 * tw],
-                    [1.3 * r, 1.3 * r + 0.07f64.min(0.5 * r)],
-                    body,
-                ));
-            }
-            let seat = if motor {
-                2.6 * r
-            } else {
-                1.3 * r + 0.07f64.min(0.5 * r)
-            };
-            if h > seat + 0.6 {
-                let jacket = if motor {
-                    mix(body, [30.0, 30.0, 35.0], 0.6)
-                } else {
-                    body
-                };
-                let (tx, ty) = (0.22f64.min(0.2 * l), 0.2f64.min(0.45 * w));
-                let head = 0.24f64.min(0.15 * h);
-                let hip = seat + 0.45 * (h - head - seat);
-                v.push(part(
-                    [-0.5 * tx, 0.5 * tx],
-                    [-0.8 * ty, 0.8 * ty],
-                    [seat, hip],
-                    [45.0, 45.0, 60.0],
-                ));
-                v.push(part(
-                    [-1.2 * tx, 0.4 * tx],
-                    [-ty, ty],
-                    [hip, h - head],
-                    jacket,
-                ));
-                let helmet = if motor {
-                    mix(body, [20.0, 20.0, 20.0], 0.5)
-                } else {
-                    [200.0, 165.0, 135.0]
-                };
-                v.push(part(
-                    [-0.8 * tx, -0.8 * tx + head],
-                    [-0.45 * head, 0.45 * head],
-                    [h - head, h],
-                    helmet,
-                ));
-            }
-            v
-        }
-        _ => vec![part([-hl, hl], [-hw, hw], [0.0, h], body)],
     }
+}
+
+/// A box part without glass.
+fn part(x: [f64; 2], y: [f64; 2], z: [f64; 2], colour: [f32; 3]) -> Part {
+    Part {
+        x,
+        y,
+        z,
+        colour,
+        glass: None,
+    }
+}
+
+/// A car: four wheels, the body with its lights, the glass house on top.
+fn car(s: &Shape) -> Vec<Part> {
+    let Shape {
+        l,
+        w,
+        h,
+        hl,
+        hw,
+        body,
+        ..
+    } = *s;
+    let r = (0.22 * h).min(0.34);
+    let mut v = s.wheels(&[hl - 0.22 * l, -hl + 0.2 * l], r, 0.22f64.min(0.2 * w));
+    let zb = 0.55 * h;
+    // Lights stand 3 cm proud of the body's ends.
+    let inset = 0.03f64.min(0.05 * l);
+    v.push(part(
+        [-hl + inset, hl - inset],
+        [-0.985 * hw, 0.985 * hw],
+        [0.8 * r, zb],
+        body,
+    ));
+    let (lz0, lz1) = (zb - 0.32 * (zb - 0.8 * r), zb - 0.1 * (zb - 0.8 * r));
+    for y in [[0.6 * hw, 0.95 * hw], [-0.95 * hw, -0.6 * hw]] {
+        v.push(part([-hl, -hl + 2.0 * inset], y, [lz0, lz1], TAIL_LIGHT));
+        v.push(part([hl - 2.0 * inset, hl], y, [lz0, lz1], HEAD_LIGHT));
+    }
+    v.push(Part {
+        glass: Some([0.08, 0.88]),
+        ..part(
+            [-hl + 0.12 * l, hl - 0.33 * l],
+            [-0.86 * hw, 0.86 * hw],
+            [zb, h],
+            body,
+        )
+    });
+    v
+}
+
+/// A truck: its axles (three when long), a chassis, the cab with its windscreen and the cargo box.
+fn truck(s: &Shape) -> Vec<Part> {
+    let Shape {
+        l,
+        w,
+        h,
+        hl,
+        hw,
+        body,
+        hash,
+    } = *s;
+    let r = 0.5f64.min(0.14 * h);
+    let cab = 2.3f64.min(0.3 * l);
+    let axles: Vec<f64> = if l > 7.0 {
+        vec![hl - 1.1, -hl + 1.3, -hl + 2.5]
+    } else {
+        vec![hl - 0.9, -hl + 1.1]
+    };
+    let mut v = s.wheels(&axles, r, 0.3f64.min(0.2 * w));
+    let ch = h.min(3.1).max(0.6 * h);
+    let cargo = mix(body, [225.0, 225.0, 220.0], 0.35 + 0.5 * hash as f32);
+    v.push(part(
+        [-hl + 0.2, hl - 0.1],
+        [-0.9 * hw, 0.9 * hw],
+        [0.8 * r, 2.2 * r],
+        [45.0, 45.0, 48.0],
+    ));
+    v.push(Part {
+        glass: Some([0.6, 0.9]),
+        ..part([hl - cab, hl], [-hw, hw], [1.2 * r, ch], body)
+    });
+    v.push(part([-hl, hl - cab - 0.2], [-hw, hw], [2.2 * r, h], cargo));
+    v
+}
+
+/// A bus: two axles, a dark skirt and the body with its band of windows.
+fn bus(s: &Shape) -> Vec<Part> {
+    let Shape {
+        l,
+        w,
+        h,
+        hl,
+        hw,
+        body,
+        ..
+    } = *s;
+    let r = 0.5f64.min(0.14 * h);
+    let mut v = s.wheels(&[hl - 0.2 * l, -hl + 0.22 * l], r, 0.3f64.min(0.2 * w));
+    let skirt = mix(body, [30.0, 30.0, 30.0], 0.6);
+    v.push(part(
+        [-hl, hl],
+        [-0.99 * hw, 0.99 * hw],
+        [0.8 * r, 1.3 * r],
+        skirt,
+    ));
+    v.push(Part {
+        glass: Some([0.3, 0.78]),
+        ..part([-hl, hl], [-hw, hw], [1.3 * r, h], body)
+    });
+    v
+}
+
+/// A pedestrian: legs, torso and head.
+fn pedestrian(s: &Shape) -> Vec<Part> {
+    let Shape {
+        l,
+        w,
+        h,
+        body,
+        hash,
+        ..
+    } = *s;
+    let trousers = [
+        [40.0, 42.0, 60.0],
+        [30.0, 30.0, 32.0],
+        [90.0, 90.0, 95.0],
+        [150.0, 130.0, 100.0],
+    ][(hash * 4.0) as usize % 4];
+    let skin = mix(
+        [235.0, 195.0, 160.0],
+        [95.0, 65.0, 45.0],
+        (hash * 7.0).fract() as f32,
+    );
+    let (bx, by) = ((0.3 * l).min(0.2), (0.4 * w).min(0.26));
+    let head = (0.12 * h).min(0.22);
+    vec![
+        part(
+            [-0.7 * bx, 0.7 * bx],
+            [-0.75 * by, 0.75 * by],
+            [0.0, 0.48 * h],
+            trousers,
+        ),
+        part([-bx, bx], [-by, by], [0.48 * h, h - head - 0.04], body),
+        part(
+            [-0.5 * head, 0.5 * head],
+            [-0.45 * head, 0.45 * head],
+            [h - head, h],
+            skin,
+        ),
+    ]
+}
+
+/// A bicycle or (`motor`) a motorcycle: two thin wheels, the frame or body, and a rider
+/// when the box is tall enough.
+fn two_wheeler(s: &Shape, motor: bool) -> Vec<Part> {
+    let Shape {
+        l,
+        w,
+        h,
+        hl,
+        hw,
+        body,
+        ..
+    } = *s;
+    // Two wheels (thin, with a gap between them), a frame or body, a rider.
+    let r = if motor {
+        0.32f64.min(0.16 * l)
+    } else {
+        0.34f64.min(0.2 * l)
+    }
+    .min(0.25 * h);
+    let tw = if motor {
+        0.07f64.min(0.2 * w)
+    } else {
+        0.025f64.min(0.2 * w)
+    };
+    let mut v = vec![
+        part([-hl, -hl + 2.0 * r], [-tw, tw], [0.0, 2.0 * r], TYRE),
+        part([hl - 2.0 * r, hl], [-tw, tw], [0.0, 2.0 * r], TYRE),
+    ];
+    if motor {
+        v.push(part(
+            [-hl + 0.6 * r, hl - 0.6 * r],
+            [-0.6 * hw, 0.6 * hw],
+            [0.8 * r, 2.6 * r],
+            body,
+        ));
+    } else {
+        v.push(part(
+            [-hl + r, hl - r],
+            [-0.8 * tw, 0.8 * tw],
+            [1.3 * r, 1.3 * r + 0.07f64.min(0.5 * r)],
+            body,
+        ));
+    }
+    let seat = if motor {
+        2.6 * r
+    } else {
+        1.3 * r + 0.07f64.min(0.5 * r)
+    };
+    if h > seat + 0.6 {
+        let jacket = if motor {
+            mix(body, [30.0, 30.0, 35.0], 0.6)
+        } else {
+            body
+        };
+        let (tx, ty) = (0.22f64.min(0.2 * l), 0.2f64.min(0.45 * w));
+        let head = 0.24f64.min(0.15 * h);
+        let hip = seat + 0.45 * (h - head - seat);
+        v.push(part(
+            [-0.5 * tx, 0.5 * tx],
+            [-0.8 * ty, 0.8 * ty],
+            [seat, hip],
+            [45.0, 45.0, 60.0],
+        ));
+        v.push(part(
+            [-1.2 * tx, 0.4 * tx],
+            [-ty, ty],
+            [hip, h - head],
+            jacket,
+        ));
+        let helmet = if motor {
+            mix(body, [20.0, 20.0, 20.0], 0.5)
+        } else {
+            [200.0, 165.0, 135.0]
+        };
+        v.push(part(
+            [-0.8 * tx, -0.8 * tx + head],
+            [-0.45 * head, 0.45 * head],
+            [h - head, h],
+            helmet,
+        ));
+    }
+    v
 }
 
 /// The faces of a vertical prism over a convex footprint (either orientation).
