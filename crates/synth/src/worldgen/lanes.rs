@@ -7,7 +7,7 @@ use std::f64::consts::{FRAC_PI_2, PI};
 
 use geom::{Point, Rng};
 
-use super::network::Network;
+use super::network::{Arm, Network, Node};
 use crate::world::{LaneKind, MapLane, Turn};
 
 /// Largest spacing of map-lane points (the format allows 0.5 m).
@@ -220,7 +220,7 @@ fn classify(delta: f64) -> Turn {
 /// goes straight on, else to the nearest exit.
 fn connectors(rng: &mut Rng, net: &Network, ni: usize, out: &mut Lanes) {
     let node = &net.nodes[ni];
-    let lanes_at = |arm: &super::network::Arm, incoming: bool| -> Vec<usize> {
+    let lanes_at = |arm: &Arm, incoming: bool| -> Vec<usize> {
         match (arm.at_start, incoming) {
             (true, true) => out.start_in[arm.road].clone(),
             (true, false) => out.start_out[arm.road].clone(),
@@ -228,112 +228,153 @@ fn connectors(rng: &mut Rng, net: &Network, ni: usize, out: &mut Lanes) {
             (false, false) => out.end_out[arm.road].clone(),
         }
     };
-    let mut new: Vec<(usize, usize, Turn, f64, f64)> = Vec::new();
-    for (ai, arm) in node.arms.iter().enumerate() {
-        let inc = lanes_at(arm, true);
-        if inc.is_empty() {
-            continue;
-        }
-        let heading_in = arm.angle + PI;
-        let left_only_inner = inc.len() >= 3 && rng.uniform() < 0.5;
-        // Exits with their turn and heading change.
-        let mut exits: Vec<(usize, f64, Turn)> = node
-            .arms
+    let mut new: Vec<Connection> = Vec::new();
+    for ai in 0..node.arms.len() {
+        new.extend(approach_connectors(rng, node, ai, &lanes_at));
+    }
+    feed_unfed_exits(node, &lanes_at, &mut new);
+    for c in new {
+        add_connector(out, ni, c);
+    }
+}
+
+/// A connector to be: lane `from` into lane `to`, turning by `delta` (radians) onto the
+/// exit arm's heading `out_angle`.
+#[derive(Clone, Copy, Debug)]
+struct Connection {
+    from: usize,
+    to: usize,
+    turn: Turn,
+    delta: f64,
+    out_angle: f64,
+}
+
+/// The lanes (indices into the network's lanes) of an arm's road at that node, coming in
+/// or going out.
+type LanesAt<'a> = dyn Fn(&Arm, bool) -> Vec<usize> + 'a;
+
+/// The connectors of the lanes coming in on arm `ai` (see [`connectors`]): at most one
+/// straight exit (the one closest to straight ahead), the curb and inner turns, straight
+/// pairs, then a connector for every lane still without one.
+fn approach_connectors(
+    rng: &mut Rng,
+    node: &Node,
+    ai: usize,
+    lanes_at: &LanesAt<'_>,
+) -> Vec<Connection> {
+    let arm = &node.arms[ai];
+    let inc = lanes_at(arm, true);
+    if inc.is_empty() {
+        return Vec::new();
+    }
+    let heading_in = arm.angle + PI;
+    let left_only_inner = inc.len() >= 3 && rng.uniform() < 0.5;
+    // Exits with their turn and heading change.
+    let mut exits: Vec<(usize, f64, Turn)> = node
+        .arms
+        .iter()
+        .enumerate()
+        .filter(|(bi, _)| *bi != ai)
+        .map(|(bi, b)| {
+            let d = signed(b.angle - heading_in);
+            (bi, d, classify(d))
+        })
+        .collect();
+    // At most one straight exit: the one closest to straight ahead.
+    let straight: Vec<usize> = (0..exits.len())
+        .filter(|&e| exits[e].2 == Turn::Straight)
+        .collect();
+    if straight.len() > 1 {
+        let best = straight
             .iter()
-            .enumerate()
-            .filter(|(bi, _)| *bi != ai)
-            .map(|(bi, b)| {
-                let d = signed(b.angle - heading_in);
-                (bi, d, classify(d))
-            })
-            .collect();
-        // At most one straight exit: the one closest to straight ahead.
-        let straight: Vec<usize> = (0..exits.len())
-            .filter(|&e| exits[e].2 == Turn::Straight)
-            .collect();
-        if straight.len() > 1 {
-            let best = straight
-                .iter()
-                .copied()
-                .min_by(|&a, &b| exits[a].1.abs().total_cmp(&exits[b].1.abs()))
-                .unwrap_or(straight[0]);
-            for &e in &straight {
-                if e != best {
-                    exits[e].2 = if exits[e].1 > 0.0 {
-                        Turn::Left
-                    } else {
-                        Turn::Right
-                    };
-                }
+            .copied()
+            .min_by(|&a, &b| exits[a].1.abs().total_cmp(&exits[b].1.abs()))
+            .unwrap_or(straight[0]);
+        for &e in &straight {
+            if e != best {
+                exits[e].2 = if exits[e].1 > 0.0 {
+                    Turn::Left
+                } else {
+                    Turn::Right
+                };
             }
-        }
-        let mut served = vec![false; inc.len()];
-        let mut pairs: Vec<(usize, usize, usize, Turn, f64)> = Vec::new();
-        for &(bi, delta, turn) in &exits {
-            let outs = lanes_at(&node.arms[bi], false);
-            if outs.is_empty() {
-                continue;
-            }
-            match turn {
-                Turn::Right => pairs.push((inc.len() - 1, bi, outs.len() - 1, turn, delta)),
-                Turn::Left => pairs.push((0, bi, 0, turn, delta)),
-                Turn::Straight => {
-                    for k in 0..inc.len().min(outs.len()) {
-                        if k == 0 && left_only_inner {
-                            continue;
-                        }
-                        pairs.push((k, bi, k, turn, delta));
-                    }
-                }
-            }
-        }
-        for p in &pairs {
-            served[p.0] = true;
-        }
-        // Lanes without a connector: the outer half turns right, the inner half left
-        // (side by side, not crossing), else straight on, else to the nearest exit.
-        let n_in = inc.len();
-        for (k, s) in served.iter().enumerate() {
-            if *s {
-                continue;
-            }
-            let outer = 2 * k + 1 >= n_in;
-            let find = |t: Turn| exits.iter().find(|e| e.2 == t).copied();
-            let target = if outer {
-                find(Turn::Right)
-            } else {
-                find(Turn::Left)
-            }
-            .or_else(|| find(Turn::Straight))
-            .or_else(|| {
-                exits
-                    .iter()
-                    .min_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
-                    .copied()
-            });
-            if let Some((bi, delta, turn)) = target {
-                let n_out = lanes_at(&node.arms[bi], false).len();
-                if n_out > 0 {
-                    let ko = if turn == Turn::Right {
-                        (n_out - 1).saturating_sub(n_in - 1 - k)
-                    } else {
-                        k.min(n_out - 1)
-                    };
-                    pairs.push((k, bi, ko, turn, delta));
-                }
-            }
-        }
-        pairs.sort_by_key(|p| (p.0, p.1, p.2));
-        pairs.dedup_by_key(|p| (p.0, p.1, p.2));
-        for (k, bi, ko, turn, delta) in pairs {
-            let outs = lanes_at(&node.arms[bi], false);
-            new.push((inc[k], outs[ko], turn, delta, node.arms[bi].angle));
         }
     }
-    // Exit lanes nothing leads into: fed from the approach that goes straight into them,
-    // else by a turn from the approach's curb lane (right turn, into the outer half of the
-    // exit) or inner lane (left turn, into the inner half).
-    let mut fed: Vec<usize> = new.iter().map(|c| c.1).collect();
+    let mut served = vec![false; inc.len()];
+    let mut pairs: Vec<(usize, usize, usize, Turn, f64)> = Vec::new();
+    for &(bi, delta, turn) in &exits {
+        let outs = lanes_at(&node.arms[bi], false);
+        if outs.is_empty() {
+            continue;
+        }
+        match turn {
+            Turn::Right => pairs.push((inc.len() - 1, bi, outs.len() - 1, turn, delta)),
+            Turn::Left => pairs.push((0, bi, 0, turn, delta)),
+            Turn::Straight => {
+                for k in 0..inc.len().min(outs.len()) {
+                    if k == 0 && left_only_inner {
+                        continue;
+                    }
+                    pairs.push((k, bi, k, turn, delta));
+                }
+            }
+        }
+    }
+    for p in &pairs {
+        served[p.0] = true;
+    }
+    // Lanes without a connector: the outer half turns right, the inner half left
+    // (side by side, not crossing), else straight on, else to the nearest exit.
+    let n_in = inc.len();
+    for (k, s) in served.iter().enumerate() {
+        if *s {
+            continue;
+        }
+        let outer = 2 * k + 1 >= n_in;
+        let find = |t: Turn| exits.iter().find(|e| e.2 == t).copied();
+        let target = if outer {
+            find(Turn::Right)
+        } else {
+            find(Turn::Left)
+        }
+        .or_else(|| find(Turn::Straight))
+        .or_else(|| {
+            exits
+                .iter()
+                .min_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .copied()
+        });
+        if let Some((bi, delta, turn)) = target {
+            let n_out = lanes_at(&node.arms[bi], false).len();
+            if n_out > 0 {
+                let ko = if turn == Turn::Right {
+                    (n_out - 1).saturating_sub(n_in - 1 - k)
+                } else {
+                    k.min(n_out - 1)
+                };
+                pairs.push((k, bi, ko, turn, delta));
+            }
+        }
+    }
+    pairs.sort_by_key(|p| (p.0, p.1, p.2));
+    pairs.dedup_by_key(|p| (p.0, p.1, p.2));
+    pairs
+        .into_iter()
+        .map(|(k, bi, ko, turn, delta)| Connection {
+            from: inc[k],
+            to: lanes_at(&node.arms[bi], false)[ko],
+            turn,
+            delta,
+            out_angle: node.arms[bi].angle,
+        })
+        .collect()
+}
+
+/// Exit lanes nothing leads into: fed from the approach that goes straight into them, else
+/// by a turn from the approach's curb lane (right turn, into the outer half of the exit) or
+/// inner lane (left turn, into the inner half).
+fn feed_unfed_exits(node: &Node, lanes_at: &LanesAt<'_>, new: &mut Vec<Connection>) {
+    let mut fed: Vec<usize> = new.iter().map(|c| c.to).collect();
     fed.sort_unstable();
     for (bi, b) in node.arms.iter().enumerate() {
         let outs = lanes_at(b, false);
@@ -362,37 +403,53 @@ fn connectors(rng: &mut Rng, net: &Network, ni: usize, out: &mut Lanes) {
                 }
             }
             if let Some((from, to, turn, delta, _)) = best {
-                new.push((from, to, turn, delta, b.angle));
+                new.push(Connection {
+                    from,
+                    to,
+                    turn,
+                    delta,
+                    out_angle: b.angle,
+                });
             }
         }
     }
-    for (from, to, turn, delta, out_angle) in new {
-        let p0 = out.lanes[from]
-            .centerline
-            .last()
-            .copied()
-            .unwrap_or([0.0, 0.0]);
-        let p1 = out.lanes[to]
-            .centerline
-            .first()
-            .copied()
-            .unwrap_or([0.0, 0.0]);
-        let heading_in = out_angle - delta;
-        let chord = (p1[0] - p0[0]).hypot(p1[1] - p0[1]);
-        let m = chord * (1.0 + 0.172 * (delta.abs() / FRAC_PI_2).min(1.5));
-        let pts = hermite(p0, dir(heading_in), p1, dir(out_angle), m);
-        let id = out.lanes.len();
-        let width = out.lanes[from].width;
-        out.lanes.push(MapLane {
-            id,
-            centerline: pts,
-            width,
-            successors: vec![to],
-            kind: LaneKind::Connector(turn),
-        });
-        out.sources.push(LaneSource::Connector { node: ni });
-        out.lanes[from].successors.push(id);
-    }
+}
+
+/// Adds connector `c` at node `ni` to `out`: a Hermite curve from the end of lane `from` to
+/// the start of lane `to`, linked in between them.
+fn add_connector(out: &mut Lanes, ni: usize, c: Connection) {
+    let Connection {
+        from,
+        to,
+        turn,
+        delta,
+        out_angle,
+    } = c;
+    let p0 = out.lanes[from]
+        .centerline
+        .last()
+        .copied()
+        .unwrap_or([0.0, 0.0]);
+    let p1 = out.lanes[to]
+        .centerline
+        .first()
+        .copied()
+        .unwrap_or([0.0, 0.0]);
+    let heading_in = out_angle - delta;
+    let chord = (p1[0] - p0[0]).hypot(p1[1] - p0[1]);
+    let m = chord * (1.0 + 0.172 * (delta.abs() / FRAC_PI_2).min(1.5));
+    let pts = hermite(p0, dir(heading_in), p1, dir(out_angle), m);
+    let id = out.lanes.len();
+    let width = out.lanes[from].width;
+    out.lanes.push(MapLane {
+        id,
+        centerline: pts,
+        width,
+        successors: vec![to],
+        kind: LaneKind::Connector(turn),
+    });
+    out.sources.push(LaneSource::Connector { node: ni });
+    out.lanes[from].successors.push(id);
 }
 
 /// Makes every successor's first point equal its predecessor's last point exactly: the
