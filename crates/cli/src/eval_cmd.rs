@@ -106,7 +106,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         read_dataset(&args.gt, &args.split)?
     } else {
         let gt = read(&args.gt, SceneKind::GroundTruth, &classes)?.scenes;
-        let visibility = load_visibility(&args.gt, &gt)?;
+        let visibility = dataset::visibility_masks(&args.gt, &gt)?;
         (gt, visibility)
     };
     if gt.is_empty() {
@@ -256,15 +256,9 @@ fn stream(
     evaluation.finish().with_context(context)
 }
 
-/// The class list scene files are read with under `protocol`: its scored and ignored
-/// classes, or the reference code's eight when it names none.
+/// The class list scene files are read with under `protocol` ([`Protocol::class_list`]).
 pub(crate) fn classes_of(protocol: &Protocol) -> Result<ClassList> {
-    let known = protocol.known_classes();
-    Ok(if known.is_empty() {
-        ClassList::nuscenes_reference()
-    } else {
-        ClassList::new(known)?
-    })
+    Ok(protocol.class_list()?)
 }
 
 pub(crate) fn read(
@@ -281,51 +275,5 @@ pub(crate) fn read(
 
 /// The GT scenes of a dataset directory in one split (or all), with their visibility masks.
 pub(crate) fn read_dataset(dir: &Path, split: &str) -> Result<(Vec<Scene>, Vec<Option<Mask>>)> {
-    let ds = dataset::Dataset::open(dir)?;
-    let counts = &ds.meta.counts;
-    let records: Vec<_> = ds
-        .samples
-        .iter()
-        .filter(|r| split == "all" || r.split.name() == split)
-        .collect();
-    if records.is_empty() {
-        bail!(
-            "{}: no samples in split {split:?} (the dataset has {} train, {} val, {} unassigned); use --split all|train|val|unassigned",
-            dir.display(),
-            counts.train,
-            counts.val,
-            counts.unassigned
-        );
-    }
-    let masks = records
-        .iter()
-        .map(|r| ds.load_mask(r))
-        .collect::<Result<Vec<_>, _>>()?;
-    Ok((
-        records.into_iter().map(|r| r.scene.clone()).collect(),
-        masks,
-    ))
-}
-
-/// One mask per GT scene when any scene names a visibility PNG (relative to the GT file).
-fn load_visibility(gt_path: &Path, gt: &[Scene]) -> Result<Vec<Option<Mask>>> {
-    if gt.iter().all(|s| s.visibility.is_none()) {
-        return Ok(Vec::new());
-    }
-    let roi = geom::Roi::default();
-    let base = gt_path.parent().unwrap_or(Path::new("."));
-    gt.iter()
-        .map(|s| match &s.visibility {
-            None => Ok(None),
-            Some(rel) => {
-                let path = base.join(rel);
-                let bytes = std::fs::read(&path).with_context(|| {
-                    format!("{}: cannot read the visibility mask", path.display())
-                })?;
-                dataset::decode_mask_png(&bytes, roi.rows(), roi.cols())
-                    .map(Some)
-                    .map_err(|e| anyhow::anyhow!("{}: visibility mask: {e}", path.display()))
-            }
-        })
-        .collect()
+    Ok(dataset::Dataset::open(dir)?.split_ground_truth(split)?)
 }

@@ -20,6 +20,7 @@ mod nuscenes_common;
 mod pinned_bytes;
 mod predict_cli;
 mod prepare_cli;
+mod python_pkg;
 mod real_frame;
 mod report_browser;
 mod stsu_reference;

@@ -1373,6 +1373,77 @@ impl Dataset {
             .map(Some)
             .map_err(|message| DataError::Image { path, message })
     }
+
+    /// The ground-truth scenes of one split (`train`, `val`, `unassigned`, or `all`) with
+    /// their visibility masks, in file order: what `bevgraph eval --gt DIR --split S`
+    /// scores.
+    ///
+    /// # Errors
+    /// [`DataError::Invalid`] for a split without samples (the message gives the counts);
+    /// a mask that cannot be read.
+    pub fn split_ground_truth(
+        &self,
+        split: &str,
+    ) -> Result<(Vec<Scene>, Vec<Option<Mask>>), DataError> {
+        let records: Vec<&SampleRecord> = self
+            .samples
+            .iter()
+            .filter(|r| split == "all" || r.split.name() == split)
+            .collect();
+        if records.is_empty() {
+            let c = &self.meta.counts;
+            return Err(DataError::Invalid {
+                path: self.dir.clone(),
+                line: None,
+                column: None,
+                field: String::new(),
+                message: format!(
+                    "no samples in split {split:?} (the dataset has {} train, {} val, {} unassigned); use --split all|train|val|unassigned",
+                    c.train, c.val, c.unassigned
+                ),
+            });
+        }
+        let masks = records
+            .iter()
+            .map(|r| self.load_mask(r))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok((
+            records.into_iter().map(|r| r.scene.clone()).collect(),
+            masks,
+        ))
+    }
+}
+
+/// The visibility masks of scenes read from the scene file `gt_path`: one per scene when
+/// any names a visibility PNG (relative to the file's directory, on the default grid),
+/// else none (every cell visible).
+///
+/// # Errors
+/// [`DataError::Read`] / [`DataError::Image`] naming the mask that cannot be read.
+pub fn visibility_masks(gt_path: &Path, gt: &[Scene]) -> Result<Vec<Option<Mask>>, DataError> {
+    if gt.iter().all(|s| s.visibility.is_none()) {
+        return Ok(Vec::new());
+    }
+    let roi = Roi::default();
+    let base = gt_path.parent().unwrap_or(Path::new("."));
+    gt.iter()
+        .map(|s| match &s.visibility {
+            None => Ok(None),
+            Some(rel) => {
+                let path = base.join(rel);
+                let bytes = std::fs::read(&path).map_err(|error| DataError::Read {
+                    path: path.clone(),
+                    error,
+                })?;
+                decode_mask_png(&bytes, roi.rows(), roi.cols())
+                    .map(Some)
+                    .map_err(|message| DataError::Image {
+                        path,
+                        message: format!("visibility mask: {message}"),
+                    })
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -343,6 +343,20 @@ impl Protocol {
         Ok(())
     }
 
+    /// The class list scene files are read with under this protocol: its scored and
+    /// ignored classes, or the reference code's eight when it names none.
+    ///
+    /// # Errors
+    /// The protocol's class names do not make a class list (empty, padded or repeated).
+    pub fn class_list(&self) -> Result<scene::ClassList, scene::ClassListError> {
+        let known = self.known_classes();
+        if known.is_empty() {
+            Ok(scene::ClassList::nuscenes_reference())
+        } else {
+            scene::ClassList::new(known)
+        }
+    }
+
     /// Every class name that may appear in files evaluated with this protocol.
     pub fn known_classes(&self) -> Vec<String> {
         match &self.objects {

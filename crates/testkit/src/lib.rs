@@ -66,11 +66,14 @@ pub enum Tool {
     /// A wgpu adapter for the tests built with `--features wgpu` (a GPU, or Mesa's software
     /// Vulkan from Debian's `mesa-vulkan-drivers`).
     Wgpu,
+    /// A Python with the bevgraph package of this checkout, pytest and numpy
+    /// (`scripts/python-package.sh`; `BEVGRAPH_PY_PYTHON`).
+    PythonPackage,
 }
 
 impl Tool {
     /// Every tool, in a fixed order.
-    pub const ALL: [Tool; 9] = [
+    pub const ALL: [Tool; 10] = [
         Tool::Torch,
         Tool::Ort,
         Tool::OrtPython,
@@ -80,6 +83,7 @@ impl Tool {
         Tool::Lanelet2,
         Tool::OpenDrive,
         Tool::Wgpu,
+        Tool::PythonPackage,
     ];
 
     /// The environment variable whose value `1` makes a missing tool a failure.
@@ -94,6 +98,7 @@ impl Tool {
             Tool::Lanelet2 => "BEVGRAPH_REQUIRE_LANELET2",
             Tool::OpenDrive => "BEVGRAPH_REQUIRE_OPENDRIVE",
             Tool::Wgpu => "BEVGRAPH_REQUIRE_WGPU",
+            Tool::PythonPackage => "BEVGRAPH_REQUIRE_PY",
         }
     }
 
@@ -122,6 +127,11 @@ impl Tool {
                 "BEVGRAPH_OPENDRIVE_PYTHON",
                 "a Python with asam-qc-opendrive 1.0.0 and pyxodr 0.1.3: .ci/run installs one \
                  into .cache/venv-opendrive",
+            )),
+            Tool::PythonPackage => Some((
+                "BEVGRAPH_PY_PYTHON",
+                "a Python with this checkout's bevgraph package, pytest and numpy: \
+                 scripts/python-package.sh installs one into .cache/venv-py",
             )),
             Tool::Ort | Tool::Chromium | Tool::Weights | Tool::Wgpu => None,
         }

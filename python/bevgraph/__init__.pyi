@@ -1,0 +1,57 @@
+import os
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Union
+
+import numpy as np
+
+__version__: str
+
+PathLike = Union[str, os.PathLike[str]]
+Scene = Dict[str, Any]
+Scenes = Union[PathLike, Sequence[Scene]]
+
+class BevgraphError(ValueError): ...
+
+def eval_stsu(
+    gt: Scenes,
+    pred: Scenes,
+    *,
+    protocol: str = "stsu-v1",
+    match: Optional[str] = None,
+    empty_gt: Optional[str] = None,
+    split: str = "val",
+    allow_missing: bool = False,
+    threads: int = 0,
+) -> Dict[str, Any]: ...
+def eval_openlane(
+    gt: Scenes,
+    pred: Scenes,
+    *,
+    split: str = "val",
+    allow_missing: bool = False,
+    threads: int = 0,
+) -> Dict[str, Any]: ...
+def read_scenes(path: PathLike, *, kind: str = "prediction", classes: Sequence[str] = ()) -> List[Scene]: ...
+def write_scenes(
+    path: PathLike, scenes: Sequence[Scene], *, kind: str = "prediction", classes: Sequence[str] = ()
+) -> None: ...
+
+class Sample:
+    token: str
+    split: str
+    image: str
+    camera: Dict[str, float]
+    camera_height: float
+    pitch: float
+    roll: float
+    left_hand_traffic: bool
+    global_pose: Optional[Dict[str, Any]]
+    scene: Scene
+
+class Dataset:
+    path: str
+    meta: Dict[str, Any]
+    def __init__(self, path: PathLike) -> None: ...
+    def __len__(self) -> int: ...
+    def __getitem__(self, index: int) -> Sample: ...
+    def __iter__(self) -> Iterator[Sample]: ...
+    def split(self, name: str) -> List[Sample]: ...

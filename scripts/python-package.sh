@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Builds the bevgraph Python package (python/: PyO3, maturin) from this checkout and
+# installs it into a virtual environment with pytest and numpy: .cache/venv-py by default,
+# or the one given. Its tests (python/tests) then run through
+# `BEVGRAPH_PY_PYTHON=.cache/venv-py/bin/python cargo test -p bevgraph --test integration python_pkg`
+# (.ci/run does both). A user installs the package with `pip install ./python` instead.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+venv=${1:-.cache/venv-py}
+if ! "$venv/bin/python" -c 'import maturin, pytest, numpy' 2>/dev/null; then
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install --quiet maturin==1.16.0 pytest==8.4.2 numpy==2.2.6
+fi
+wheels=$(mktemp -d)
+trap 'rm -rf "$wheels"' EXIT
+"$venv/bin/maturin" build --release --locked -m python/Cargo.toml -o "$wheels" \
+    -i "$venv/bin/python" --quiet
+"$venv/bin/pip" install --quiet --force-reinstall --no-deps "$wheels"/bevgraph-*.whl
+"$venv/bin/python" -c 'import bevgraph; print("bevgraph", bevgraph.__version__, "installed in '"$venv"'")'
