@@ -104,3 +104,41 @@ def _written(tmp_path, scenes):
     path = tmp_path / "as-pred.jsonl"
     bevgraph.write_scenes(path, scenes, kind="ground_truth")
     return path
+
+
+def test_the_interpreter_lock_is_released_while_bevgraph_works(tmp_path):
+    import threading
+    import time
+
+    # A file large enough for the call to take a while: the examples' scenes 1000 times over.
+    gt, pred = bevgraph.read_scenes(GT, kind="ground_truth"), bevgraph.read_scenes(PRED)
+    for s in gt:
+        s.pop("visibility", None)
+    copies = lambda scenes: [dict(s, token=f"{s['token']}-{k}") for k in range(1000) for s in scenes]
+    big_gt, big_pred = tmp_path / "gt.jsonl", tmp_path / "pred.jsonl"
+    bevgraph.write_scenes(big_gt, copies(gt), kind="ground_truth")
+    bevgraph.write_scenes(big_pred, copies(pred))
+    counts, done = [0], threading.Event()
+
+    def count():
+        while not done.is_set():
+            counts[0] += 1
+
+    counter = threading.Thread(target=count)
+    counter.start()
+    # How fast Python counts here when it may run (the main thread asleep) ...
+    start, t = counts[0], time.perf_counter()
+    time.sleep(0.2)
+    free_rate = (counts[0] - start) / (time.perf_counter() - t)
+    # ... and while bevgraph scores the files on one thread.
+    start, t = counts[0], time.perf_counter()
+    bevgraph.eval_stsu(big_gt, big_pred, threads=1)
+    seconds = time.perf_counter() - t
+    rate = (counts[0] - start) / seconds
+    done.set()
+    counter.join()
+    print(f"counting at {rate:.0f}/s during the call ({seconds:.3f} s), {free_rate:.0f}/s free")
+    assert seconds > 0.1, f"the call took {seconds} s: too short to tell"
+    # With the lock held, Python could count only in the call's Python parts (about a tenth
+    # of the free rate when measured so).
+    assert rate > 0.3 * free_rate, f"{rate:.0f} counts/s during the call, {free_rate:.0f}/s free"
