@@ -263,7 +263,7 @@ fn bench_synth(a: &BenchSynthArgs) -> Result<()> {
     use dataset::groundtruth::ground_truth;
     use synth::{encode_jpeg, generate_world, render, sample_rng};
 
-    let p = crate::synth_cmd::Pipeline::new(a.size)?;
+    let p = crate::synth_cmd::Pipeline::new(a.size, synth::RigPreset::Default)?;
     let n = a.samples.max(1);
 
     // Per stage, one thread.

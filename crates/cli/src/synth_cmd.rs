@@ -18,7 +18,8 @@ use image::RgbImage;
 use indicatif::{ProgressBar, ProgressStyle};
 use scene::ClassList;
 use synth::{
-    GENERATOR_VERSION, RenderConfig, WorldConfig, encode_jpeg, generate_world, render, sample_rng,
+    GENERATOR_VERSION, RenderConfig, RigPreset, WorldConfig, encode_jpeg, generate_world, render,
+    sample_rng,
 };
 
 pub const EXAMPLES: &str = "\
@@ -45,9 +46,15 @@ pub struct SynthArgs {
     /// Seed: the same seed, size and options give the same bytes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Image size, WIDTHxHEIGHT (the intrinsics are scaled to it).
-    #[arg(long, default_value = "800x448", value_parser = parse_size)]
-    pub size: (u32, u32),
+    /// Image size, WIDTHxHEIGHT (the intrinsics are scaled to it); default 800x448, or
+    /// half the --rig camera's native size (nuscenes: 800x450, av2: 775x1024).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+    /// The camera the synthetic one is made like: its field of view, image aspect,
+    /// mounting height and pitch and roll variation (default; nuscenes: CAM_FRONT; av2:
+    /// ring_front_center, a portrait image).
+    #[arg(long, value_enum, default_value = "default")]
+    pub rig: RigArg,
     /// Fraction of samples in the validation split, as `val=F` (spread evenly).
     #[arg(long, default_value = "val=0.1", value_parser = parse_split)]
     pub split: f64,
@@ -67,6 +74,40 @@ pub struct SynthArgs {
     /// How many samples --preview draws (the first N).
     #[arg(long, value_name = "N", default_value_t = 16, requires = "preview")]
     pub preview_count: usize,
+}
+
+/// The camera presets of `--rig` ([`RigPreset`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RigArg {
+    /// The synthetic world's own camera (nuScenes' field of view, 1.5-1.8 m up).
+    Default,
+    /// nuScenes CAM_FRONT (1600 x 900, 1.51 m up).
+    Nuscenes,
+    /// Argoverse 2 ring_front_center (1550 x 2048 portrait, 1.40 m up).
+    Av2,
+}
+
+impl RigArg {
+    /// The preset.
+    pub fn preset(self) -> RigPreset {
+        match self {
+            RigArg::Default => RigPreset::Default,
+            RigArg::Nuscenes => RigPreset::NuscenesFront,
+            RigArg::Av2 => RigPreset::Av2FrontCenter,
+        }
+    }
+
+    /// `size`, or the default size of this rig: 800 x 448 for the default one, half the
+    /// native size for a real camera's.
+    pub fn size(self, size: Option<(u32, u32)>) -> (u32, u32) {
+        size.unwrap_or(match self {
+            RigArg::Default => (800, 448),
+            _ => {
+                let (w, h) = self.preset().native_size();
+                (w / 2, h / 2)
+            }
+        })
+    }
 }
 
 /// Parses `WIDTHxHEIGHT`.
@@ -128,13 +169,10 @@ pub struct Generated {
 }
 
 impl Pipeline {
-    /// The default pipeline for images of `size` (width, height).
-    pub fn new(size: (u32, u32)) -> Result<Pipeline> {
-        let world = WorldConfig {
-            image_width: size.0,
-            image_height: size.1,
-            ..WorldConfig::default()
-        };
+    /// The default pipeline for images of `size` (width, height) seen by a camera like
+    /// `rig`.
+    pub fn new(size: (u32, u32), rig: RigPreset) -> Result<Pipeline> {
+        let world = rig.apply(&WorldConfig::default(), size);
         world.validate().map_err(|e| anyhow!("world config: {e}"))?;
         Ok(Pipeline {
             world,
@@ -170,7 +208,7 @@ struct Produced {
 
 /// Generates the dataset.
 pub fn run(a: &SynthArgs) -> Result<()> {
-    let pipeline = Pipeline::new(a.size)?;
+    let pipeline = Pipeline::new(a.rig.size(a.size), a.rig.preset())?;
     let mut meta = DatasetMeta::new(
         "synthetic",
         "synthetic",

@@ -1,7 +1,7 @@
 //! `bevgraph synth` end to end on tiny datasets: the files it writes (with `--preview`),
 //! determinism across runs and thread counts, and refusing to overwrite a dataset.
 
-use crate::common::{ok, tree};
+use crate::common::{bevgraph, ok, s, tree};
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -124,4 +124,38 @@ fn refuses_a_directory_that_holds_a_dataset_and_leaves_it_intact() {
         "{stderr}"
     );
     assert!(tree(tmp.path()) == before, "the dataset was changed");
+}
+
+/// `--rig av2`: Argoverse 2's front camera, a portrait image at half its native size by
+/// default, its focal length and mounting height; the samples have their ground truth.
+#[test]
+fn a_real_cameras_rig() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let out = tmp.path().join("av2-like");
+    ok(bevgraph(&[
+        "synth",
+        "--out",
+        s(&out),
+        "--samples",
+        "3",
+        "--seed",
+        "2",
+        "--rig",
+        "av2",
+        "--threads",
+        "1",
+    ]));
+    let ds = dataset::Dataset::open(&out).expect("a dataset");
+    for r in &ds.samples {
+        assert_eq!((r.camera.width, r.camera.height), (775, 1024));
+        assert!((r.camera.fx / 888.02 - 1.0).abs() < 0.011, "{:?}", r.camera);
+        assert!(
+            (1.35..=1.45).contains(&r.camera_height),
+            "{}",
+            r.camera_height
+        );
+        let img = image::open(out.join(&r.image)).expect("the image");
+        assert_eq!((img.width(), img.height()), (775, 1024));
+    }
+    assert!(ds.samples.iter().any(|r| !r.scene.lanes.is_empty()));
 }

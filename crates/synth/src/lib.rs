@@ -11,4 +11,4 @@ pub mod worldgen;
 // The entry points, at the root: a world from a seed, and its image.
 pub use render::{RenderConfig, RenderError, Rendered, encode_jpeg, render};
 pub use world::{CameraRig, World};
-pub use worldgen::{GENERATOR_VERSION, WorldConfig, generate_world, sample_rng};
+pub use worldgen::{GENERATOR_VERSION, RigPreset, WorldConfig, generate_world, sample_rng};

@@ -341,6 +341,66 @@ impl WorldConfig {
     }
 }
 
+/// A real camera the synthetic ego camera is made like: its field of view (focal length
+/// for its image width), its image's aspect, how high it is mounted, and how much its pitch
+/// and roll vary (the road's and the car's motion). [`RigPreset::apply`] sets them in a
+/// [`WorldConfig`]; the image size may then be any multiple of the native one (the
+/// intrinsics scale with it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RigPreset {
+    /// [`WorldConfig::default`]'s camera: nuScenes' field of view, mounted 1.5-1.8 m up,
+    /// pitch within 1.5 degrees, roll within 1 degree.
+    Default,
+    /// nuScenes `CAM_FRONT`: 1600 x 900, fx 1266.4 (its calibration), mounted about
+    /// 1.51 m above the ground, pitched about 0.3 degrees down (the frame of `testdata/`).
+    NuscenesFront,
+    /// Argoverse 2 `ring_front_center`: 1550 x 2048 portrait, fx 1776.0, mounted about
+    /// 1.40 m above the ego frame's ground, level to 0.04 degrees, rolled 0.3 degrees (the
+    /// log of `testdata/`).
+    Av2FrontCenter,
+}
+
+impl RigPreset {
+    /// The preset's native image size (width, height).
+    pub fn native_size(self) -> (u32, u32) {
+        match self {
+            RigPreset::Default => (800, 448),
+            RigPreset::NuscenesFront => (1600, 900),
+            RigPreset::Av2FrontCenter => (1550, 2048),
+        }
+    }
+
+    /// `cfg` with this camera, for images of `size` (width, height): the focal length
+    /// scales with the width; the mounting height is drawn around the preset's, the pitch
+    /// and roll about its own (as jitter around zero: the renderer's rig has no fixed
+    /// offset, so the preset's small mean pitch and roll are within the jitter).
+    pub fn apply(self, cfg: &WorldConfig, size: (u32, u32)) -> WorldConfig {
+        let (focal_at_1600, camera_height, pitch, roll) = match self {
+            RigPreset::Default => {
+                let d = WorldConfig::default();
+                (
+                    d.focal_at_1600,
+                    d.camera_height,
+                    d.pitch_jitter_deg,
+                    d.roll_jitter_deg,
+                )
+            }
+            RigPreset::NuscenesFront => (1266.417, [1.46, 1.56], 1.0, 0.6),
+            RigPreset::Av2FrontCenter => (1776.041 * 1600.0 / 1550.0, [1.35, 1.45], 1.0, 0.6),
+        };
+        WorldConfig {
+            image_width: size.0,
+            image_height: size.1,
+            focal_at_1600,
+            camera_height,
+            pitch_jitter_deg: pitch,
+            roll_jitter_deg: roll,
+            ..cfg.clone()
+        }
+    }
+}
+
 /// The generator for sample `index` of a dataset with seed `seed`: independent streams
 /// per sample (so samples can be generated in any order or in parallel), reproducible.
 pub fn sample_rng(seed: u64, index: u64) -> Rng {

@@ -431,3 +431,31 @@ fn templates_can_be_forced() {
     // A draw that fails the layout checks eight times falls back to a corridor.
     assert!(twos >= 8, "{twos} of 10");
 }
+
+#[test]
+fn rig_presets_make_the_real_cameras() {
+    // Argoverse 2's front camera at half its native size: a portrait image, fx 1776 / 2.
+    let (w, h) = RigPreset::Av2FrontCenter.native_size();
+    let cfg = RigPreset::Av2FrontCenter.apply(&WorldConfig::default(), (w / 2, h / 2));
+    assert!(cfg.validate().is_ok());
+    let k = cfg.nominal_intrinsics();
+    assert_eq!((k.width, k.height), (775, 1024));
+    assert!((k.fx - 888.02).abs() < 0.01, "{k:?}");
+    // nuScenes' front camera at its native size: its calibration's focal length.
+    let nusc = RigPreset::NuscenesFront.apply(&WorldConfig::default(), (1600, 900));
+    assert!((nusc.nominal_intrinsics().fx - 1266.417).abs() < 1e-9);
+    // The drawn rigs keep to the preset's mounting and jitter; other settings are kept.
+    for i in 0..20 {
+        let (_, rig) = generate_world(&mut sample_rng(3, i), &cfg);
+        assert!((1.35..=1.45).contains(&rig.height), "{}", rig.height);
+        assert!(rig.pitch.abs() <= 1.0f64.to_radians() + 1e-12);
+        assert!(rig.roll.abs() <= 0.6f64.to_radians() + 1e-12);
+        assert!((rig.intrinsics.fx / 888.02 - 1.0).abs() <= cfg.focal_jitter + 1e-6);
+    }
+    assert_eq!(cfg.lane_width, WorldConfig::default().lane_width);
+    // The default preset is the default config.
+    assert_eq!(
+        RigPreset::Default.apply(&WorldConfig::default(), (800, 448)),
+        WorldConfig::default()
+    );
+}
