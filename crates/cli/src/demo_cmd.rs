@@ -459,7 +459,7 @@ mod tests {
         assert_eq!(s.samples, 3);
         assert_eq!(s.split, 1.0);
         // The command's defaults apply.
-        assert_eq!(s.size, (800, 448));
+        assert_eq!(s.rig.size(s.size), (800, 448));
         let bad: Result<crate::synth_cmd::SynthArgs> =
             parse("synth", &["--samples".to_string(), "x".to_string()]);
         let msg = format!("{:#}", bad.expect_err("bad"));
@@ -478,7 +478,7 @@ mod tests {
             let (synth, train) = training_argv(Path::new("/tmp/d"), &config, 2, resume);
             let s: crate::synth_cmd::SynthArgs = parse("synth", &synth).expect("synth args");
             assert_eq!(
-                (s.samples as u64, s.seed, s.size),
+                (s.samples as u64, s.seed, s.rig.size(s.size)),
                 (TRAIN_SAMPLES, TRAIN_SEED, (400, 224))
             );
             let t: crate::train_cmd::TrainArgs = parse("train", &train).expect("train args");
