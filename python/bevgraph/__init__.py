@@ -54,12 +54,18 @@ def _plain(value: Any) -> Any:
 
 
 def _source(scenes: Scenes, what: str):
-    """(path, json) for the native module: one of the two is None."""
+    """A path (str) or the scenes as a list, for the native module."""
     if isinstance(scenes, (str, os.PathLike)):
-        return os.fspath(scenes), None
+        return os.fspath(scenes)
     if isinstance(scenes, dict):
         raise TypeError(f"{what}: expected a path or a list of scenes, got one scene (a dict): wrap it in a list")
-    return None, json.dumps(list(scenes), default=_plain, allow_nan=False)
+    return scenes if isinstance(scenes, (list, tuple)) else list(scenes)
+
+
+def _to_json(scenes) -> str:
+    """Scenes as the JSON text the scene reader reads (the native module's way for scenes
+    it does not read directly: its reader then says what is wrong)."""
+    return json.dumps(list(scenes), default=_plain, allow_nan=False)
 
 
 def _arrays(scene: Dict[str, Any]) -> Dict[str, Any]:
@@ -76,9 +82,7 @@ def _arrays(scene: Dict[str, Any]) -> Dict[str, Any]:
 
 def _evaluate(gt: Scenes, pred: Scenes, protocol: str, match: Optional[str], empty_gt: Optional[str],
               split: str, allow_missing: bool, threads: int) -> Dict[str, Any]:
-    gt_path, gt_json = _source(gt, "gt")
-    pred_path, pred_json = _source(pred, "pred")
-    text = _native.evaluate_json(gt_path, gt_json, split, pred_path, pred_json, protocol, match,
+    text = _native.evaluate_json(_source(gt, "gt"), split, _source(pred, "pred"), protocol, match,
                                  empty_gt, allow_missing, threads)
     return json.loads(text)
 
@@ -120,8 +124,7 @@ def write_scenes(path: PathLike, scenes: Sequence[Dict[str, Any]], *, kind: str 
     as JSON Lines, atomically (a reader sees the old file or the whole new one)."""
     if isinstance(scenes, dict):
         raise TypeError("scenes: expected a list of scenes, got one scene (a dict): wrap it in a list")
-    text = json.dumps(list(scenes), default=_plain, allow_nan=False)
-    _native.write_scenes_json(os.fspath(path), text, kind, list(classes))
+    _native.write_scenes_json(os.fspath(path), _to_json(scenes), kind, list(classes))
 
 
 class Sample:

@@ -1,8 +1,10 @@
 //! The native module of the `bevgraph` Python package (`bevgraph._bevgraph`): the same
 //! library calls `bevgraph eval`, `bevgraph`'s scene readers and `dataset::Dataset::open`
-//! make, with JSON text in and out. The Python side (`bevgraph/__init__.py`) turns that
-//! text into dicts and numpy arrays and back, so that a scene handed over in memory is
-//! read by exactly the reader a file is read by (its validation, its messages).
+//! make, with paths or JSON text in and JSON text out; the Python side
+//! (`bevgraph/__init__.py`) turns that text into dicts and numpy arrays. Scenes handed over
+//! as Python objects are read straight from them when they are plain (`fast`: dicts of
+//! numpy arrays, lists and floats, then `scene::validate`), else as the JSON text the scene
+//! reader reads, so that every error is the one a file would get.
 //!
 //! Errors become `bevgraph.BevgraphError` (a `ValueError`) with the Rust message (file,
 //! line, field). The interpreter lock is released while Rust works.
@@ -13,6 +15,8 @@ use eval::protocol::{EmptyGt, Matching};
 use eval::{EvalOptions, Protocol};
 use pyo3::prelude::*;
 use scene::{ReadOptions, Scene, SceneKind};
+
+mod fast;
 
 pyo3::create_exception!(
     _bevgraph,
@@ -26,22 +30,34 @@ fn error(message: impl std::fmt::Display) -> PyErr {
     BevgraphError::new_err(message.to_string())
 }
 
-/// Where scenes come from: a file (or, for ground truth, a dataset directory), or JSON text
-/// (a JSON array of scenes, from Python objects in memory; `<memory>` in messages).
+/// Where scenes come from: a file (or, for ground truth, a dataset directory), JSON text
+/// (a JSON array of scenes, from Python objects in memory; `<memory>` in messages), or
+/// Python objects read directly.
 enum Scenes {
     Path(PathBuf),
     Text(String),
+    /// Read from Python objects by [`fast`] (they passed every check of the reader).
+    Memory(Vec<Scene>),
 }
 
 impl Scenes {
-    fn new(path: Option<String>, text: Option<String>, what: &str) -> PyResult<Scenes> {
-        match (path, text) {
-            (Some(p), None) => Ok(Scenes::Path(PathBuf::from(p))),
-            (None, Some(t)) => Ok(Scenes::Text(t)),
-            _ => Err(error(format!(
-                "{what}: give a path or scenes, not both nor neither"
-            ))),
+    /// Scenes handed over as Python objects: read directly when [`fast::scenes`] can,
+    /// else as the JSON text `bevgraph._to_json` makes of them (the reader's messages).
+    fn from_objects(
+        py: Python<'_>,
+        objects: &Bound<'_, PyAny>,
+        kind: SceneKind,
+        classes: &scene::ClassList,
+    ) -> PyResult<Scenes> {
+        if let Some(scenes) = fast::scenes(py, objects, kind, classes)? {
+            return Ok(Scenes::Memory(scenes));
         }
+        let text: String = py
+            .import("bevgraph")?
+            .getattr("_to_json")?
+            .call1((objects,))?
+            .extract()?;
+        Ok(Scenes::Text(text))
     }
 
     /// The scenes, read as `kind` with `classes`.
@@ -50,6 +66,7 @@ impl Scenes {
         let outcome = match self {
             Scenes::Path(p) => scene::read_scenes(p, &opts),
             Scenes::Text(t) => scene::read_scenes_from_str(t, Path::new("<memory>"), &opts),
+            Scenes::Memory(scenes) => return Ok(scenes.clone()),
         }
         .map_err(|e| e.to_string())?;
         for w in &outcome.warnings {
@@ -103,7 +120,9 @@ fn evaluate(
             let masks = dataset::visibility_masks(p, &scenes).map_err(|e| e.to_string())?;
             (scenes, masks)
         }
-        Scenes::Text(_) => (gt.read(SceneKind::GroundTruth, &classes)?, Vec::new()),
+        Scenes::Text(_) | Scenes::Memory(_) => {
+            (gt.read(SceneKind::GroundTruth, &classes)?, Vec::new())
+        }
     };
     if gt_scenes.is_empty() {
         return Err("no ground-truth scenes".into());
@@ -115,7 +134,7 @@ fn evaluate(
             predictions: p,
             lines: &[],
         }),
-        Scenes::Text(_) => None,
+        Scenes::Text(_) | Scenes::Memory(_) => None,
     };
     let opts = EvalOptions {
         allow_missing,
@@ -133,26 +152,35 @@ fn evaluate(
     .map_err(|e| e.to_string())
 }
 
-/// `evaluate(gt_path, gt_json, split, pred_path, pred_json, protocol, matching, empty_gt,
-/// allow_missing, threads) -> str`: the report JSON of `bevgraph eval --json`.
+/// `evaluate_json(gt, split, pred, protocol, matching, empty_gt, allow_missing, threads)
+/// -> str`: the report JSON of `bevgraph eval --json`. `gt` and `pred` are paths (`str`)
+/// or lists of scene dicts.
 #[pyfunction]
-#[pyo3(signature = (gt_path, gt_json, split, pred_path, pred_json, protocol, matching, empty_gt, allow_missing, threads))]
+#[pyo3(signature = (gt, split, pred, protocol, matching, empty_gt, allow_missing, threads))]
 #[allow(clippy::too_many_arguments)]
 fn evaluate_json(
     py: Python<'_>,
-    gt_path: Option<String>,
-    gt_json: Option<String>,
+    gt: &Bound<'_, PyAny>,
     split: String,
-    pred_path: Option<String>,
-    pred_json: Option<String>,
+    pred: &Bound<'_, PyAny>,
     protocol: String,
     matching: Option<String>,
     empty_gt: Option<String>,
     allow_missing: bool,
     threads: usize,
 ) -> PyResult<String> {
-    let gt = Scenes::new(gt_path, gt_json, "gt")?;
-    let pred = Scenes::new(pred_path, pred_json, "pred")?;
+    let classes = Protocol::resolve(&protocol)
+        .map_err(|e| e.to_string())
+        .and_then(|p| p.class_list().map_err(|e| e.to_string()))
+        .map_err(error)?;
+    let source = |obj: &Bound<'_, PyAny>, kind| -> PyResult<Scenes> {
+        match obj.extract::<String>() {
+            Ok(path) => Ok(Scenes::Path(PathBuf::from(path))),
+            Err(_) => Scenes::from_objects(py, obj, kind, &classes),
+        }
+    };
+    let gt = source(gt, SceneKind::GroundTruth)?;
+    let pred = source(pred, SceneKind::Prediction)?;
     py.detach(|| {
         evaluate(
             &gt,

@@ -142,3 +142,32 @@ def test_the_interpreter_lock_is_released_while_bevgraph_works(tmp_path):
     # With the lock held, Python could count only in the call's Python parts (about a tenth
     # of the free rate when measured so).
     assert rate > 0.3 * free_rate, f"{rate:.0f} counts/s during the call, {free_rate:.0f}/s free"
+
+
+def test_scenes_in_memory_are_checked_as_files_are():
+    # Scenes in memory are read directly when they are plain (numpy arrays, lists,
+    # floats), by the text reader otherwise; both score alike and refuse alike.
+    from_file = bevgraph.eval_stsu(GT, PRED)
+    pred = bevgraph.read_scenes(PRED)
+    as32 = [dict(s, lanes=[dict(l, points=l["points"].astype(np.float32).astype(np.float64)) for l in s["lanes"]]) for s in pred]
+    assert bevgraph.eval_stsu(GT, as32) == bevgraph.eval_stsu(GT, json.loads(json.dumps(as32, default=lambda a: a.tolist())))
+    # An integer score and a tuple of scenes take the text reader's way, to the same result.
+    ints = [dict(s, lanes=[dict(l, score=1) for l in s["lanes"]]) for s in pred]
+    assert bevgraph.eval_stsu(GT, tuple(ints)) == bevgraph.eval_stsu(GT, json.loads(json.dumps(ints, default=lambda a: a.tolist())))
+    assert bevgraph.eval_stsu(GT, tuple(pred)) == from_file
+    token = bevgraph.read_scenes(GT, kind="ground_truth")[0]["token"]
+    scene = {"token": token, "lanes": [{"points": [[0.0, 2.0], [0.0, 11.0], [0.0, 20.0]], "score": 0.9}], "edges": [], "objects": []}
+    bevgraph.eval_stsu(GT, [scene], allow_missing=True)
+    for bad, message in [
+        ([dict(scene, lanes=[{"points": [["0", "2"], ["0", "11"], ["0", "20"]], "score": 0.9}])], "points"),
+        ([dict(scene, lanes=[{"points": [[True, False], [0.0, 11.0], [0.0, 20.0]], "score": 0.9}])], "points"),
+        ([scene, scene], "token"),
+        ([dict(scene, edges=[[0, 3]])], "edges"),
+        ([dict(scene, colour="red")], None),
+    ]:
+        if message is None:
+            # An unknown field is a warning in predictions, as in files.
+            bevgraph.eval_stsu(GT, bad, allow_missing=True)
+            continue
+        with pytest.raises(bevgraph.BevgraphError, match=message):
+            bevgraph.eval_stsu(GT, bad, allow_missing=True)
