@@ -11,6 +11,8 @@ if ! "$venv/bin/python" -c 'import maturin, pytest, numpy' 2>/dev/null; then
     python3 -m venv "$venv"
     "$venv/bin/pip" install --quiet maturin==1.16.0 pytest==8.4.2 numpy==2.2.6
 fi
+# The native module is outside the workspace, so the workspace's clippy does not see it.
+cargo clippy --manifest-path python/Cargo.toml --release --locked --quiet -- -D warnings
 wheels=$(mktemp -d)
 trap 'rm -rf "$wheels"' EXIT
 "$venv/bin/maturin" build --release --locked -m python/Cargo.toml -o "$wheels" \

@@ -1419,7 +1419,7 @@ impl Dataset {
 /// else none (every cell visible).
 ///
 /// # Errors
-/// [`DataError::Read`] / [`DataError::Image`] naming the mask that cannot be read.
+/// [`DataError::Image`] naming the mask that cannot be read or decoded.
 pub fn visibility_masks(gt_path: &Path, gt: &[Scene]) -> Result<Vec<Option<Mask>>, DataError> {
     if gt.iter().all(|s| s.visibility.is_none()) {
         return Ok(Vec::new());
@@ -1431,9 +1431,9 @@ pub fn visibility_masks(gt_path: &Path, gt: &[Scene]) -> Result<Vec<Option<Mask>
             None => Ok(None),
             Some(rel) => {
                 let path = base.join(rel);
-                let bytes = std::fs::read(&path).map_err(|error| DataError::Read {
+                let bytes = std::fs::read(&path).map_err(|error| DataError::Image {
                     path: path.clone(),
-                    error,
+                    message: format!("cannot read the visibility mask: {error}"),
                 })?;
                 decode_mask_png(&bytes, roi.rows(), roi.cols())
                     .map(Some)
