@@ -1,6 +1,6 @@
 """bevgraph from Python: the exact metrics of the STSU reference code (protocol ``stsu-v1``)
-and of the OpenLane-V2 devkit's lane terms (``openlane-v2``), and bevgraph's scene and
-dataset readers, in process.
+and of the OpenLane-V2 devkit's lane terms (``openlane-v2``), bevgraph's scene and dataset
+readers, and its models (:class:`Model`: a checkpoint on burn or ONNX Runtime), in process.
 
 Scenes are dicts as in bevgraph's scene files (docs/formats.md §1)::
 
@@ -32,9 +32,11 @@ from . import _bevgraph as _native
 __all__ = [
     "BevgraphError",
     "Dataset",
+    "Model",
     "Sample",
     "eval_openlane",
     "eval_stsu",
+    "read_image",
     "read_scenes",
     "write_scenes",
     "__version__",
@@ -180,3 +182,101 @@ class Dataset:
     def split(self, name: str) -> List[Sample]:
         """The samples of one split (train, val or unassigned)."""
         return [Sample(r, self.path) for r in self._records if r["split"] == name]
+
+
+def read_image(path: PathLike) -> np.ndarray:
+    """An image file (JPEG or PNG) decoded as bevgraph decodes it: ``H x W x 3`` uint8 RGB."""
+    data, width, height = _native.read_image(os.fspath(path))
+    return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 3).copy()
+
+
+def _onnxruntime_library() -> Optional[str]:
+    """The ONNX Runtime library of the ``onnxruntime`` Python package, if it is installed."""
+    import glob
+    import importlib.util
+
+    spec = importlib.util.find_spec("onnxruntime")
+    if spec is None or spec.origin is None:
+        return None
+    found = sorted(glob.glob(os.path.join(os.path.dirname(spec.origin), "capi", "libonnxruntime.so*")))
+    return found[0] if found else None
+
+
+class Model:
+    """A bevgraph checkpoint (a directory with ``config.json`` and ``model.bpk``: a trained
+    run's ``best`` or ``last``, ``models/demo``, or a published STSU model brought in by
+    ``bevgraph import stsu``) run on the CPU, as ``bevgraph predict`` runs it.
+
+    ``engine="burn"`` (the default) runs it in burn, as ``bevgraph predict`` does by default;
+    ``engine="ort"`` in ONNX Runtime, as ``bevgraph predict --engine ort`` does: the
+    checkpoint exported in memory, or the model file ``onnx`` written by ``bevgraph export``
+    for it, on the library ``ort_library`` (default: ``$ORT_DYLIB_PATH``, else the one of
+    the ``onnxruntime`` Python package when it is installed, else
+    ``.cache/onnxruntime/libonnxruntime.so`` of a bevgraph checkout), with ``threads``
+    threads inside an operator (0: all cores; burn always uses every core). The interpreter
+    lock is released while the model loads and predicts. ``config`` is the checkpoint's
+    ``config.json`` as a dict.
+
+    Not yet: the refinement net's semantic map."""
+
+    def __init__(self, checkpoint: PathLike, *, engine: str = "burn", onnx: Optional[PathLike] = None,
+                 ort_library: Optional[PathLike] = None, threads: int = 0) -> None:
+        self.checkpoint = os.fspath(checkpoint)
+        library = os.fspath(ort_library) if ort_library is not None else None
+        if engine == "ort" and library is None and not os.environ.get("ORT_DYLIB_PATH"):
+            library = _onnxruntime_library()
+        try:
+            self._native = _native._Model(self.checkpoint, engine, os.fspath(onnx) if onnx is not None else None,
+                                          library, int(threads))
+        except BevgraphError as e:
+            if str(e).startswith("no ONNX Runtime library"):
+                raise BevgraphError(f"{e} (or: pip install onnxruntime)") from None
+            raise
+        self.engine: str = self._native.engine
+        self.config: Dict[str, Any] = json.loads(self._native.config_json())
+
+    def predict(self, images: Sequence[Union[PathLike, np.ndarray]], *, camera: Optional[Dict[str, float]] = None,
+                camera_height: float = 1.51, left_hand_traffic: bool = False,
+                tokens: Optional[Sequence[str]] = None, batch: int = 4) -> List[Dict[str, Any]]:
+        """The scenes of ``images``: image files, or ``H x W x 3`` uint8 RGB arrays.
+
+        ``camera`` gives the intrinsics ``fx, fy, cx, cy`` (pixels, at the image's size, or
+        at ``width x height`` when those are given too); without it, nuScenes CAM_FRONT
+        scaled to each image, as ``bevgraph predict`` assumes. ``camera_height`` is the
+        camera's height above the ground in metres; ``left_hand_traffic`` picks the second
+        query set. Tokens default to the file stems (``image-<k>`` for arrays). Returns
+        scenes as :func:`read_scenes` gives them: lanes with scores, edges, the association
+        matrix and objects, in metres in the camera's BEV frame."""
+        if isinstance(images, (str, os.PathLike, np.ndarray)):
+            raise TypeError("images: expected a list of images (paths or arrays), got one: wrap it in a list")
+        cam = None
+        if camera is not None:
+            known = {"fx", "fy", "cx", "cy", "width", "height"}
+            unknown = set(camera) - known
+            if unknown:
+                raise BevgraphError(f"camera: unknown fields {sorted(unknown)} (known: fx, fy, cx, cy, width, height)")
+            try:
+                cam = (float(camera["fx"]), float(camera["fy"]), float(camera["cx"]), float(camera["cy"]),
+                       int(camera.get("width", 0)), int(camera.get("height", 0)))
+            except KeyError as e:
+                raise BevgraphError(f"camera: missing field {e.args[0]!r} (fx, fy, cx, cy are needed)") from None
+        if tokens is not None and len(tokens) != len(images):
+            raise BevgraphError(f"tokens: {len(tokens)} tokens for {len(images)} images")
+        jobs = []
+        for k, image in enumerate(images):
+            if isinstance(image, (str, os.PathLike)):
+                path = os.fspath(image)
+                token = os.path.splitext(os.path.basename(path))[0]
+                source: Any = path
+            else:
+                a = np.asarray(image)
+                if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3:
+                    raise BevgraphError(f"images[{k}]: expected an H x W x 3 uint8 RGB array, found {a.dtype} {a.shape}")
+                token = f"image-{k}"
+                source = (np.ascontiguousarray(a).tobytes(), int(a.shape[1]), int(a.shape[0]))
+            if tokens is not None:
+                token = tokens[k]
+            jobs.append((token, source, cam))
+        text = self._native.predict_json(jobs, float(camera_height), bool(left_hand_traffic), int(batch))
+        return [_arrays(s) for s in json.loads(text)]
+

@@ -35,6 +35,8 @@ def write_scenes(
     path: PathLike, scenes: Sequence[Scene], *, kind: str = "prediction", classes: Sequence[str] = ()
 ) -> None: ...
 
+def read_image(path: PathLike) -> np.ndarray: ...
+
 class Sample:
     token: str
     split: str
@@ -55,3 +57,27 @@ class Dataset:
     def __getitem__(self, index: int) -> Sample: ...
     def __iter__(self) -> Iterator[Sample]: ...
     def split(self, name: str) -> List[Sample]: ...
+
+class Model:
+    checkpoint: str
+    engine: str
+    config: Dict[str, Any]
+    def __init__(
+        self,
+        checkpoint: PathLike,
+        *,
+        engine: str = "burn",
+        onnx: Optional[PathLike] = None,
+        ort_library: Optional[PathLike] = None,
+        threads: int = 0,
+    ) -> None: ...
+    def predict(
+        self,
+        images: Sequence[Union[PathLike, np.ndarray]],
+        *,
+        camera: Optional[Dict[str, float]] = None,
+        camera_height: float = 1.51,
+        left_hand_traffic: bool = False,
+        tokens: Optional[Sequence[str]] = None,
+        batch: int = 4,
+    ) -> List[Scene]: ...

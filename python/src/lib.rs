@@ -17,6 +17,7 @@ use pyo3::prelude::*;
 use scene::{ReadOptions, Scene, SceneKind};
 
 mod fast;
+mod model;
 
 pyo3::create_exception!(
     _bevgraph,
@@ -26,7 +27,7 @@ pyo3::create_exception!(
 );
 
 /// A message as a `BevgraphError`.
-fn error(message: impl std::fmt::Display) -> PyErr {
+pub(crate) fn error(message: impl std::fmt::Display) -> PyErr {
     BevgraphError::new_err(message.to_string())
 }
 
@@ -253,6 +254,16 @@ fn open_dataset_json(py: Python<'_>, path: String) -> PyResult<(String, String)>
     .map_err(error)
 }
 
+/// An image file decoded as bevgraph decodes it: `(rgb bytes, width, height)`.
+#[pyfunction]
+fn read_image(py: Python<'_>, path: String) -> PyResult<(Py<pyo3::types::PyBytes>, u32, u32)> {
+    let img = py
+        .detach(|| dataset::read_image(Path::new(&path)))
+        .map_err(error)?;
+    let (w, h) = img.dimensions();
+    Ok((pyo3::types::PyBytes::new(py, img.as_raw()).unbind(), w, h))
+}
+
 fn scene_kind(kind: &str) -> Result<SceneKind, String> {
     match kind {
         "prediction" => Ok(SceneKind::Prediction),
@@ -279,5 +290,7 @@ fn _bevgraph(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_scenes_json, m)?)?;
     m.add_function(wrap_pyfunction!(write_scenes_json, m)?)?;
     m.add_function(wrap_pyfunction!(open_dataset_json, m)?)?;
+    m.add_function(wrap_pyfunction!(read_image, m)?)?;
+    m.add_class::<model::Model>()?;
     Ok(())
 }

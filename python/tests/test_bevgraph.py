@@ -171,3 +171,85 @@ def test_scenes_in_memory_are_checked_as_files_are():
             continue
         with pytest.raises(bevgraph.BevgraphError, match=message):
             bevgraph.eval_stsu(GT, bad, allow_missing=True)
+
+
+def _same_scenes(a, b):
+    assert [s["token"] for s in a] == [s["token"] for s in b]
+    for x, y in zip(a, b):
+        assert len(x["lanes"]) == len(y["lanes"])
+        for lx, ly in zip(x["lanes"], y["lanes"]):
+            assert np.array_equal(lx["points"], ly["points"]) and lx.get("score") == ly.get("score")
+        assert x["edges"] == y["edges"]
+        assert np.array_equal(x.get("association"), y.get("association"))
+        assert len(x["objects"]) == len(y["objects"])
+        for ox, oy in zip(x["objects"], y["objects"]):
+            assert {k: v for k, v in ox.items() if k != "center"} == {k: v for k, v in oy.items() if k != "center"}
+            assert np.array_equal(ox["center"], oy["center"])
+
+
+def test_the_model_predicts_as_the_cli_does(tmp_path):
+    demo = ROOT / "models" / "demo"
+    images = tmp_path / "images"
+    images.mkdir()
+    frame = ROOT / "testdata" / "nuscenes-frame" / "CAM_FRONT.jpg"
+    (images / "frame.jpg").write_bytes(frame.read_bytes())
+    cli("predict", "--checkpoint", demo, "--images", images, "--out", tmp_path / "pred.jsonl")
+    want = bevgraph.read_scenes(tmp_path / "pred.jsonl")
+    model = bevgraph.Model(demo)
+    assert model.config["input_size"]
+    got = model.predict([images / "frame.jpg"])
+    _same_scenes(got, want)
+    # The same pixels as an array, and an explicit camera equal to the default.
+    pixels = bevgraph.read_image(images / "frame.jpg")
+    assert pixels.shape == (900, 1600, 3) and pixels.dtype == np.uint8
+    nusc = {"fx": 1266.417, "fy": 1266.417, "cx": 816.267, "cy": 491.507, "width": 1600, "height": 900}
+    _same_scenes(model.predict([pixels], camera=nusc, tokens=["frame"]), want)
+    # Another camera height changes the scene (the flat world's scale).
+    other = model.predict([pixels], camera_height=2.5, tokens=["frame"])
+    assert not all(np.array_equal(a["points"], b["points"]) for a, b in zip(other[0]["lanes"], want[0]["lanes"])) or len(other[0]["lanes"]) != len(want[0]["lanes"])
+    with pytest.raises(bevgraph.BevgraphError, match="uint8"):
+        model.predict([pixels.astype(np.float32)])
+    with pytest.raises(bevgraph.BevgraphError, match="camera_height"):
+        model.predict([pixels], camera_height=-1.0)
+    with pytest.raises(bevgraph.BevgraphError, match="unknown fields"):
+        model.predict([pixels], camera={"fx": 1.0, "fy": 1.0, "cx": 0.0, "cy": 0.0, "skew": 0.0})
+    with pytest.raises(bevgraph.BevgraphError, match="config.json"):
+        bevgraph.Model(tmp_path)
+    with pytest.raises(bevgraph.BevgraphError, match="engine"):
+        bevgraph.Model(demo, engine="tensorrt")
+    with pytest.raises(bevgraph.BevgraphError, match="need engine"):
+        bevgraph.Model(demo, onnx=tmp_path / "x.onnx")
+
+
+def test_the_model_on_onnx_runtime_predicts_as_the_cli_does(tmp_path, monkeypatch):
+    library = os.environ.get("BEVGRAPH_ORT_LIBRARY")
+    if not library:
+        pytest.skip("BEVGRAPH_ORT_LIBRARY is not set (the harness sets it when libonnxruntime is found)")
+    demo = ROOT / "models" / "demo"
+    images = tmp_path / "images"
+    images.mkdir()
+    (images / "frame.jpg").write_bytes((ROOT / "testdata" / "nuscenes-frame" / "CAM_FRONT.jpg").read_bytes())
+    cli("predict", "--checkpoint", demo, "--images", images, "--out", tmp_path / "pred.jsonl",
+        "--engine", "ort", "--ort-library", library)
+    want = bevgraph.read_scenes(tmp_path / "pred.jsonl")
+    model = bevgraph.Model(demo, engine="ort", ort_library=library)
+    assert model.engine == "ort"
+    _same_scenes(model.predict([images / "frame.jpg"]), want)
+    # The model file `bevgraph export` writes for it, with the same graph, gives the same;
+    # one exported at another input size is refused, naming the file.
+    cli("export", "--checkpoint", demo, "--out", tmp_path / "demo.onnx", "--attention", "ort-fused")
+    from_file = bevgraph.Model(demo, engine="ort", ort_library=library, onnx=tmp_path / "demo.onnx", threads=2)
+    _same_scenes(from_file.predict([images / "frame.jpg"]), want)
+    cli("export", "--checkpoint", demo, "--out", tmp_path / "big.onnx", "--input-size", "224x400")
+    with pytest.raises(bevgraph.BevgraphError, match="big.onnx: exported for"):
+        bevgraph.Model(demo, engine="ort", ort_library=library, onnx=tmp_path / "big.onnx")
+    # Without a library named, the one of an installed `onnxruntime` package (here a stand-in
+    # whose library is a link to the same file).
+    capi = tmp_path / "site" / "onnxruntime" / "capi"
+    capi.mkdir(parents=True)
+    (capi.parent / "__init__.py").write_text("")
+    (capi / "libonnxruntime.so.1.32.0").symlink_to(os.path.realpath(library))
+    monkeypatch.syspath_prepend(str(tmp_path / "site"))
+    monkeypatch.delenv("ORT_DYLIB_PATH", raising=False)
+    assert bevgraph._onnxruntime_library() == str(capi / "libonnxruntime.so.1.32.0")
+    _same_scenes(bevgraph.Model(demo, engine="ort").predict([images / "frame.jpg"]), want)

@@ -62,17 +62,8 @@ scaled to the image otherwise); camera_height in metres (default 1.51); left_han
 entry and the field.";
 
 /// nuScenes CAM_FRONT intrinsics (pixels, at 1600 x 900) and camera height (metres).
-pub(crate) const NUSCENES_FRONT: (Pinhole, f64) = (
-    Pinhole {
-        fx: 1266.417,
-        fy: 1266.417,
-        cx: 816.267,
-        cy: 491.507,
-        width: 1600,
-        height: 900,
-    },
-    1.51,
-);
+pub(crate) const NUSCENES_FRONT: (Pinhole, f64) =
+    (geom::NUSCENES_FRONT, geom::NUSCENES_FRONT_HEIGHT);
 
 /// Arguments of `bevgraph predict`.
 #[derive(Debug, Args)]

@@ -76,41 +76,11 @@ fn ort_engine(_args: &EngineArgs, _net: Stsu, _cfg: &StsuConfig) -> Result<Engin
 
 #[cfg(feature = "ort")]
 fn ort_engine(args: &EngineArgs, net: Stsu, cfg: &StsuConfig) -> Result<Engine> {
-    use anyhow::Context;
     let options = onnx::EngineOptions {
         library: args.ort_library.clone(),
         intra_threads: args.ort_threads,
         cuda: args.ort_cuda,
     };
-    let engine = match &args.onnx {
-        Some(path) => {
-            let e = onnx::OrtEngine::new(path, &options)?;
-            if burn::config::config_to_json(e.config()) != burn::config::config_to_json(cfg) {
-                anyhow::bail!(
-                    "{}: the model file was exported from another config than the checkpoint's",
-                    path.display()
-                );
-            }
-            if e.input_size() != cfg.input_size {
-                anyhow::bail!(
-                    "{}: exported for {:?} inputs, the checkpoint runs at {:?}",
-                    path.display(),
-                    e.input_size(),
-                    cfg.input_size
-                );
-            }
-            e
-        }
-        None => {
-            // Exported for ONNX Runtime only: its fused attention is the faster graph there.
-            let options_ort = onnx::ExportOptions {
-                attention: onnx::AttentionOps::OrtFused,
-                ..Default::default()
-            };
-            let exported = onnx::export(&net, cfg, &options_ort)
-                .context("exporting the checkpoint for ONNX Runtime")?;
-            onnx::OrtEngine::from_bytes(&exported.to_bytes(), &options)?
-        }
-    };
+    let engine = onnx::OrtEngine::for_checkpoint(&net, cfg, args.onnx.as_deref(), &options)?;
     Ok(Engine::Ort(engine))
 }

@@ -12,11 +12,28 @@ fn the_python_package_passes_its_tests() {
         return;
     };
     let root = testkit::repo_root();
-    let out = std::process::Command::new(&python)
-        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider"])
+    let mut cmd = std::process::Command::new(&python);
+    cmd.args(["-m", "pytest", "-q", "-p", "no:cacheprovider"])
         .arg(root.join("python/tests"))
         .env("BEVGRAPH_BIN", env!("CARGO_BIN_EXE_bevgraph"))
-        .current_dir(std::env::temp_dir())
+        .env_remove("BEVGRAPH_ORT_LIBRARY")
+        .current_dir(std::env::temp_dir());
+    // `Model(engine="ort")` against `predict --engine ort`, when there is a library.
+    #[cfg(feature = "ort")]
+    let library = onnx::default_library_path();
+    #[cfg(not(feature = "ort"))]
+    let library: Option<std::path::PathBuf> = None;
+    match &library {
+        Some(lib) => {
+            cmd.env("BEVGRAPH_ORT_LIBRARY", lib);
+        }
+        None => testkit::skip(
+            "the_python_package_passes_its_tests (Model on ONNX Runtime)",
+            Tool::Ort,
+            "no libonnxruntime (run scripts/fetch-onnxruntime.sh) or the `ort` feature is off",
+        ),
+    }
+    let out = cmd
         .output()
         .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
     let text = format!(
@@ -26,4 +43,7 @@ fn the_python_package_passes_its_tests() {
     );
     assert!(out.status.success(), "pytest failed:\n{text}");
     assert!(text.contains(" passed"), "{text}");
+    if library.is_some() {
+        assert!(!text.contains("skipped"), "a test skipped:\n{text}");
+    }
 }

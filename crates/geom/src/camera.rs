@@ -22,6 +22,20 @@ pub struct Pinhole {
     pub height: u32,
 }
 
+/// nuScenes CAM_FRONT's intrinsics (pixels, at its 1600 x 900; its calibration): the camera
+/// `bevgraph predict` assumes for an image of unknown camera, scaled to the image.
+pub const NUSCENES_FRONT: Pinhole = Pinhole {
+    fx: 1266.417,
+    fy: 1266.417,
+    cx: 816.267,
+    cy: 491.507,
+    width: 1600,
+    height: 900,
+};
+
+/// nuScenes CAM_FRONT's height above the ground (metres).
+pub const NUSCENES_FRONT_HEIGHT: f64 = 1.51;
+
 impl Pinhole {
     /// Projects a camera-frame point to pixel coordinates `[u, v]`:
     /// `u = x / z * fx + cx`, `v = y / z * fy + cy` (operations in the reference code's

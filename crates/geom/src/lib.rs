@@ -56,7 +56,7 @@ pub mod rng;
 
 pub use bezier::{Bezier, BezierSampler, Parametrisation, bernstein, binomial};
 pub use boxes::{BevBox, normalise_yaw};
-pub use camera::Pinhole;
+pub use camera::{NUSCENES_FRONT, NUSCENES_FRONT_HEIGHT, Pinhole};
 pub use distance::{chamfer, directed_chamfer, discrete_frechet, distance};
 pub use error::GeomError;
 pub use frame::{BevToMap, Roi};

@@ -266,6 +266,51 @@ impl OrtEngine {
         })
     }
 
+    /// The engine for the checkpoint network `net` built from `cfg`: the model file `model`
+    /// (`bevgraph export` of this checkpoint: its stored config and input size must be the
+    /// checkpoint's), or without one `net` exported in memory with ONNX Runtime's fused
+    /// attention (the faster graph there).
+    ///
+    /// # Errors
+    /// As [`OrtEngine::new`]; [`OrtError::Model`] for a model file of another config or
+    /// input size, or a network the writer cannot export.
+    pub fn for_checkpoint(
+        net: &model::Stsu,
+        cfg: &StsuConfig,
+        model: Option<&Path>,
+        options: &EngineOptions,
+    ) -> Result<Self, OrtError> {
+        let Some(path) = model else {
+            let export_options = crate::ExportOptions {
+                attention: crate::AttentionOps::OrtFused,
+                ..Default::default()
+            };
+            let exported =
+                crate::export(net, cfg, &export_options).map_err(|e| OrtError::Model {
+                    path: PathBuf::new(),
+                    message: format!("exporting the checkpoint for ONNX Runtime: {e}"),
+                })?;
+            return Self::from_bytes(&exported.to_bytes(), options);
+        };
+        let engine = Self::new(path, options)?;
+        let mismatch = |message: String| OrtError::Model {
+            path: path.to_path_buf(),
+            message,
+        };
+        if burn::config::config_to_json(&engine.config) != burn::config::config_to_json(cfg) {
+            return Err(mismatch(
+                "the model file was exported from another config than the checkpoint's".into(),
+            ));
+        }
+        if engine.input_size != cfg.input_size {
+            return Err(mismatch(format!(
+                "exported for {:?} inputs, the checkpoint runs at {:?}",
+                engine.input_size, cfg.input_size
+            )));
+        }
+        Ok(engine)
+    }
+
     /// The config stored in the model file.
     pub fn config(&self) -> &StsuConfig {
         &self.config
