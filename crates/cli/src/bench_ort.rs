@@ -107,15 +107,8 @@ mod imp {
 
     fn camera() -> SampleCamera {
         SampleCamera {
-            camera: geom::Pinhole {
-                fx: 1266.417,
-                fy: 1266.417,
-                cx: 816.267,
-                cy: 491.507,
-                width: 1600,
-                height: 900,
-            },
-            height: 1.51,
+            camera: geom::NUSCENES_FRONT,
+            height: geom::NUSCENES_FRONT_HEIGHT,
             left_hand_traffic: false,
         }
     }
